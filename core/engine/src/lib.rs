@@ -1,0 +1,15 @@
+//! priostack engine: everything between sensor samples and a joint-velocity command.
+//!
+//! - [`robot`]: serial-chain model from a URDF, forward kinematics, point Jacobians.
+//! - [`compose`]: strict-priority null-space composition of task outputs, limits.
+//! - [`perception`]: tactile skin → contacts, ToF zones → obstacles.
+//! - [`config`]: the TOML stack file, with file:line:column errors.
+//! - [`host`]: loads task plugins through the versioned C ABI.
+//! - [`cycle`]: one control cycle wiring all of the above in caller-owned buffers.
+
+pub mod compose;
+pub mod config;
+pub mod cycle;
+pub mod host;
+pub mod perception;
+pub mod robot;
