@@ -6,13 +6,13 @@
 //!
 //! # Contract
 //!
-//! A plugin is a shared library exporting one symbol, [`ENTRY_SYMBOL`]
-//! (`priostack_plugin_entry`), of type [`PsEntryFn`]. It returns a pointer to a
-//! static [`PsPluginTable`]. The first four fields of that table (`abi_major`,
-//! `abi_minor`, `struct_size`, `layout_hash`) are frozen forever: the host reads
-//! them and refuses the plugin on a different major version, a table smaller
-//! than it needs, or a different layout hash, **before it calls any other
-//! function of the library**.
+//! A plugin is a shared library exporting one data symbol, [`ENTRY_SYMBOL`]
+//! (`priostack_plugin`): a static, read-only [`PsPluginTable`]. The first four
+//! fields of that table (`abi_major`, `abi_minor`, `struct_size`,
+//! `layout_hash`) are frozen forever: the host reads them and refuses the plugin
+//! on a different major version, a table smaller than it needs, or a different
+//! layout hash, **before it calls any function of the library**. Because the
+//! entry is data rather than a function, no plugin code runs before the check.
 //!
 //! Versioning rule: a minor version only appends fields at the end of structs
 //! (whose `struct_size` tells the reader how much is there); anything else is a
@@ -34,8 +34,9 @@ use core::ffi::c_void;
 pub const ABI_MAJOR: u32 = 1;
 /// Minor version: fields appended at struct ends.
 pub const ABI_MINOR: u32 = 0;
-/// Name of the entry symbol every plugin exports (NUL-terminated for `dlsym`).
-pub const ENTRY_SYMBOL: &[u8] = b"priostack_plugin_entry\0";
+/// Name of the entry symbol every plugin exports (NUL-terminated for `dlsym`):
+/// a `static PsPluginTable`.
+pub const ENTRY_SYMBOL: &[u8] = b"priostack_plugin\0";
 
 /// Status returned by every plugin function.
 pub type PsStatus = i32;
@@ -344,7 +345,7 @@ pub type PsResetFn = unsafe extern "C" fn(instance: *mut c_void, error: PsErrorB
 /// `destroy`: free the instance.
 pub type PsDestroyFn = unsafe extern "C" fn(instance: *mut c_void);
 
-/// The table a plugin's entry symbol returns. The first four fields are frozen.
+/// The table a plugin exports as its entry symbol. The first four fields are frozen.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct PsPluginTable {
@@ -370,13 +371,14 @@ pub struct PsPluginTable {
     pub destroy: Option<PsDestroyFn>,
 }
 
-/// Type of the entry symbol.
-pub type PsEntryFn = unsafe extern "C" fn() -> *const PsPluginTable;
-
-/// Hash of the layout of every ABI struct (sizes and field offsets), so that a
-/// plugin built against a silently different header is refused even when the
-/// version numbers agree.
-pub const LAYOUT_HASH: u64 = layout_hash();
+/// Hash of the layout of every ABI struct (sizes, alignments and field
+/// offsets), so that a plugin built against a silently different header is
+/// refused even when the version numbers agree.
+///
+/// It is a literal so that the C header carries the same number; the test
+/// `layout_hash_is_pinned` recomputes it from the Rust types and fails when the
+/// layout changed without this constant (and the header) being updated.
+pub const LAYOUT_HASH: u64 = 0x2c63_46d6_342c_76ec;
 
 macro_rules! layout_words {
     ($($ty:ty { $($field:ident),* $(,)? })*) => {
@@ -388,7 +390,8 @@ macro_rules! layout_words {
     };
 }
 
-const fn layout_hash() -> u64 {
+/// Computes [`LAYOUT_HASH`] from the current type layouts.
+pub const fn layout_hash() -> u64 {
     let words = layout_words! {
         PsStr { ptr, len }
         PsBytes { ptr, len }
@@ -455,10 +458,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn layout_hash_depends_on_layout() {
-        assert_ne!(LAYOUT_HASH, 0);
-        // The hash is a function of the words: changing any one word changes it.
-        assert_eq!(LAYOUT_HASH, layout_hash());
+    fn layout_hash_is_pinned() {
+        assert_eq!(
+            LAYOUT_HASH,
+            layout_hash(),
+            "ABI layout changed: bump ABI_MAJOR (or append-only: ABI_MINOR), set LAYOUT_HASH = {:#018x} and regenerate the C header",
+            layout_hash()
+        );
     }
 
     #[test]

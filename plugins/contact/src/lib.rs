@@ -1,1 +1,94 @@
-//! placeholder
+//! Contact-force minimisation from tactile skin (paper Section III-A, eq. 2, 5–7).
+//!
+//! Gradient form: `v = γ_c H_cᵀ (a ∘ f)`, where row j of `H_c` is `n_jᵀ J_cj`
+//! (the contact normal — the direction of the force on the robot — times the
+//! position Jacobian at the contact centroid) and `a_j` is the activation of
+//! contact j, an increasing bell of its force between `activation.on` and
+//! `activation.full`. Moving along `v` decreases `V_c = Σ f_j²` (eq. 5). The
+//! composer then projects every lower-priority task out of the active rows of
+//! `H_c`, so no lower task can push into a contact.
+
+use priostack_sdk::serde::Deserialize;
+use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation};
+
+/// Activation thresholds on a contact's resultant force (skin units).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
+pub struct Activation {
+    /// Force at which the task starts to act.
+    pub on: f64,
+    /// Force at which it acts fully.
+    pub full: f64,
+}
+
+/// `params` of a `contact` task.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
+pub struct Params {
+    /// γ_c, joint velocity per (skin unit × metre).
+    pub gain: f64,
+    /// Force activation thresholds.
+    pub activation: Activation,
+    /// Most contacts handled per cycle (output rows).
+    #[serde(default = "default_max_contacts")]
+    pub max_contacts: usize,
+}
+
+fn default_max_contacts() -> usize {
+    16
+}
+
+/// The contact task.
+pub struct Contact {
+    params: Params,
+    jac: Vec<f64>,
+}
+
+impl Task for Contact {
+    type Params = Params;
+
+    fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
+        if !(params.gain.is_finite() && params.gain > 0.0) {
+            return Err(TaskError::msg(format!("gain must be finite and > 0, got {}", params.gain)));
+        }
+        let a = params.activation;
+        if !(a.on.is_finite() && a.full.is_finite() && a.on >= 0.0 && a.full > a.on) {
+            return Err(TaskError::msg(format!("activation needs 0 <= on < full, got on = {}, full = {}", a.on, a.full)));
+        }
+        if params.max_contacts == 0 {
+            return Err(TaskError::new("max_contacts must be at least 1"));
+        }
+        Ok(Contact { jac: vec![0.0; 3 * setup.dof], params })
+    }
+
+    fn shape(&self) -> Shape {
+        Shape { max_rows: self.params.max_contacts, form: Form::Gradient }
+    }
+
+    fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
+        let n = ctx.dof();
+        let contacts = ctx.contacts();
+        // Strongest contacts first would need sorting; the skin yields few
+        // contacts, so keep the first max_contacts in perception order.
+        let rows = contacts.len().min(self.params.max_contacts);
+        out.set_rows(rows);
+        out.gradient().fill(0.0);
+        let mut v_c = 0.0;
+        for (j, c) in contacts.iter().take(rows).enumerate() {
+            ctx.point_jacobian(c.link as usize, c.point, &mut self.jac)?;
+            let a = activation::inc(self.params.activation.on, self.params.activation.full, c.force);
+            let scale = self.params.gain * a * c.force;
+            for col in 0..n {
+                let h = c.normal[0] * self.jac[col] + c.normal[1] * self.jac[n + col] + c.normal[2] * self.jac[2 * n + col];
+                out.jacobian_row(j)[col] = h;
+                out.gradient()[col] += scale * h;
+            }
+            out.activation()[j] = a;
+            v_c += c.force * c.force;
+        }
+        out.set_residual(v_c);
+        Ok(())
+    }
+}
+
+priostack_sdk::export_task!(Contact, name = "contact", version = env!("CARGO_PKG_VERSION"));

@@ -1,1 +1,98 @@
-//! placeholder
+//! Obstacle avoidance from proximity sensing (paper Section III-C, eq. 4, 12–19).
+//!
+//! Reference form: one row per obstacle cluster i, `H_d,i = n_d,iᵀ J_p,i` (the
+//! unit distance direction times the position Jacobian of the closest sensor)
+//! with reference `−γ_d d_i` (eq. 17), so `ḋ_i = γ_d d_i > 0`: the sensor moves
+//! away from the obstacle. Each row's activation is a decreasing bell of the
+//! distance between `activation.full` and `activation.off` (the paper's d̄), so
+//! the task fades in as an obstacle comes closer than d̄.
+
+use priostack_sdk::serde::Deserialize;
+use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation};
+
+/// Distance activation thresholds, metres.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
+pub struct Activation {
+    /// At or below this distance the task acts fully.
+    pub full: f64,
+    /// At or above this distance the task is off (d̄).
+    pub off: f64,
+}
+
+/// `params` of an `obstacle` task.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
+pub struct Params {
+    /// γ_d, 1/s.
+    pub gain: f64,
+    /// Distance activation thresholds.
+    pub activation: Activation,
+    /// Most obstacles handled per cycle (output rows).
+    #[serde(default = "default_max_obstacles")]
+    pub max_obstacles: usize,
+}
+
+fn default_max_obstacles() -> usize {
+    8
+}
+
+/// The obstacle avoidance task.
+pub struct Obstacle {
+    params: Params,
+    jac: Vec<f64>,
+}
+
+impl Task for Obstacle {
+    type Params = Params;
+
+    fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
+        if !(params.gain.is_finite() && params.gain > 0.0) {
+            return Err(TaskError::msg(format!("gain must be finite and > 0, got {}", params.gain)));
+        }
+        let a = params.activation;
+        if !(a.full.is_finite() && a.off.is_finite() && a.full >= 0.0 && a.off > a.full) {
+            return Err(TaskError::msg(format!("activation needs 0 <= full < off, got full = {}, off = {}", a.full, a.off)));
+        }
+        if params.max_obstacles == 0 {
+            return Err(TaskError::new("max_obstacles must be at least 1"));
+        }
+        Ok(Obstacle { jac: vec![0.0; 3 * setup.dof], params })
+    }
+
+    fn shape(&self) -> Shape {
+        Shape { max_rows: self.params.max_obstacles, form: Form::Reference }
+    }
+
+    fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
+        let n = ctx.dof();
+        let obstacles = ctx.obstacles();
+        let mut rows = 0;
+        let mut closest = f64::INFINITY;
+        for o in obstacles {
+            if rows == self.params.max_obstacles {
+                break;
+            }
+            let d = (o.distance[0].powi(2) + o.distance[1].powi(2) + o.distance[2].powi(2)).sqrt();
+            if !(d.is_finite() && d > 1e-9) {
+                // A cluster centred on the sensor has no direction: skip it.
+                continue;
+            }
+            closest = closest.min(d);
+            let nd = [o.distance[0] / d, o.distance[1] / d, o.distance[2] / d];
+            ctx.point_jacobian(o.sensor_link as usize, o.sensor_position, &mut self.jac)?;
+            let row = out.jacobian_row(rows);
+            for (col, h) in row.iter_mut().enumerate() {
+                *h = nd[0] * self.jac[col] + nd[1] * self.jac[n + col] + nd[2] * self.jac[2 * n + col];
+            }
+            out.reference()[rows] = -self.params.gain * d;
+            out.activation()[rows] = activation::dec(self.params.activation.full, self.params.activation.off, d);
+            rows += 1;
+        }
+        out.set_rows(rows);
+        out.set_residual(closest);
+        Ok(())
+    }
+}
+
+priostack_sdk::export_task!(Obstacle, name = "obstacle", version = env!("CARGO_PKG_VERSION"));
