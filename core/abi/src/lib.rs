@@ -209,8 +209,19 @@ pub struct PsInput {
 
 /// Host callback: position Jacobian (3 × dof) of `point` (base frame, 3 values)
 /// rigidly attached to link `link`, written into `out`.
-pub type PsJacobianFn =
-    unsafe extern "C" fn(host: *const c_void, link: u32, point: *const f64, out: PsMatrixMut) -> PsStatus;
+pub type PsJacobianFn = unsafe extern "C" fn(
+    host: *const c_void,
+    link: u32,
+    point: *const f64,
+    out: PsMatrixMut,
+) -> PsStatus;
+
+/// Host callback for plugins that do not parse TOML themselves (C/C++): looks
+/// up the number at a dotted `key` (for example `activation.on`) in the task's
+/// `params` table. Integers convert. Returns `PS_OK`, or `PS_ERR_PARAMS` when
+/// the key is missing or not a number.
+pub type PsParamF64Fn =
+    unsafe extern "C" fn(params: *const c_void, key: PsStr, out: *mut f64) -> PsStatus;
 
 /// What `create` receives.
 #[repr(C)]
@@ -251,6 +262,11 @@ pub struct PsCreateInfo {
     pub inputs: u32,
     /// Names of the declared inputs, in `uses` order.
     pub input_names: *const PsStr,
+    /// Opaque pointer to pass to `param_f64`.
+    pub params: *const c_void,
+    /// Parameter lookup service (valid during `create` only).
+    pub param_f64:
+        Option<unsafe extern "C" fn(params: *const c_void, key: PsStr, out: *mut f64) -> PsStatus>,
 }
 
 /// What `create` reports back: the size of the output buffers the host must
@@ -285,7 +301,14 @@ pub struct PsContext {
     /// Number of frames.
     pub links: usize,
     /// Jacobian service.
-    pub jacobian: Option<PsJacobianFn>,
+    pub jacobian: Option<
+        unsafe extern "C" fn(
+            host: *const c_void,
+            link: u32,
+            point: *const f64,
+            out: PsMatrixMut,
+        ) -> PsStatus,
+    >,
     /// Opaque host pointer to pass to `jacobian`.
     pub host: *const c_void,
     /// Contacts from the skin inputs this task declared.
@@ -362,13 +385,27 @@ pub struct PsPluginTable {
     /// Plugin version (semver text).
     pub version: PsStr,
     /// Create an instance.
-    pub create: Option<PsCreateFn>,
+    pub create: Option<
+        unsafe extern "C" fn(
+            info: *const PsCreateInfo,
+            shape: *mut PsTaskShape,
+            instance: *mut *mut c_void,
+            error: PsErrorBuf,
+        ) -> PsStatus,
+    >,
     /// Update an instance.
-    pub update: Option<PsUpdateFn>,
+    pub update: Option<
+        unsafe extern "C" fn(
+            instance: *mut c_void,
+            context: *const PsContext,
+            output: *mut PsTaskOutput,
+            error: PsErrorBuf,
+        ) -> PsStatus,
+    >,
     /// Reset an instance (may be absent).
-    pub reset: Option<PsResetFn>,
+    pub reset: Option<unsafe extern "C" fn(instance: *mut c_void, error: PsErrorBuf) -> PsStatus>,
     /// Destroy an instance.
-    pub destroy: Option<PsDestroyFn>,
+    pub destroy: Option<unsafe extern "C" fn(instance: *mut c_void)>,
 }
 
 /// Hash of the layout of every ABI struct (sizes, alignments and field
@@ -378,7 +415,7 @@ pub struct PsPluginTable {
 /// It is a literal so that the C header carries the same number; the test
 /// `layout_hash_is_pinned` recomputes it from the Rust types and fails when the
 /// layout changed without this constant (and the header) being updated.
-pub const LAYOUT_HASH: u64 = 0x2c63_46d6_342c_76ec;
+pub const LAYOUT_HASH: u64 = 0xeff4_14e1_cad3_98f4;
 
 macro_rules! layout_words {
     ($($ty:ty { $($field:ident),* $(,)? })*) => {
@@ -405,7 +442,7 @@ pub const fn layout_hash() -> u64 {
         PsInput { name, kind, fresh, sequence, stamp_ns, bytes }
         PsCreateInfo { struct_size, dof, links, link_names, joint_names, tip_link, reserved,
             q_min, q_max, qd_max, rate_hz, task_name, stack_path, stack_text, task_index,
-            inputs, input_names }
+            inputs, input_names, params, param_f64 }
         PsTaskShape { max_rows, form }
         PsContext { struct_size, time, dt, cycle, q, qd, frames, links, jacobian, host,
             contacts, n_contacts, obstacles, n_obstacles, inputs, n_inputs }
@@ -434,11 +471,17 @@ pub const fn layout_hash() -> u64 {
 impl PsStr {
     /// A view of a static or borrowed string.
     pub const fn new(s: &str) -> Self {
-        Self { ptr: s.as_ptr(), len: s.len() }
+        Self {
+            ptr: s.as_ptr(),
+            len: s.len(),
+        }
     }
     /// An empty string.
     pub const fn empty() -> Self {
-        Self { ptr: core::ptr::null(), len: 0 }
+        Self {
+            ptr: core::ptr::null(),
+            len: 0,
+        }
     }
     /// Borrow the bytes back as `&str`.
     ///

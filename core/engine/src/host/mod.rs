@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
 use std::sync::Arc;
 
+static EMPTY_PARAMS: std::sync::LazyLock<toml::Value> =
+    std::sync::LazyLock::new(|| toml::Value::Table(toml::Table::new()));
+
 /// Bytes reserved for a plugin's error message.
 const ERROR_CAPACITY: usize = 1024;
 
@@ -277,6 +280,41 @@ pub struct CreateArgs<'a> {
     pub task_index: usize,
     /// Declared inputs.
     pub inputs: &'a [String],
+    /// The task's `params` table, served to C plugins through `param_f64`.
+    pub params: Option<&'a toml::Value>,
+}
+
+/// `param_f64` service: dotted-key lookup of a number in the task's params.
+unsafe extern "C" fn param_f64(params: *const c_void, key: PsStr, out: *mut f64) -> PsStatus {
+    if params.is_null() || out.is_null() {
+        return priostack_abi::PS_ERR_PARAMS;
+    }
+    // SAFETY: `params` is the &toml::Value set by TaskInstance::create for the
+    // duration of the create call; `key` is the plugin's valid UTF-8 (checked).
+    let (value, key) = unsafe {
+        let bytes = if key.len == 0 { &[][..] } else { std::slice::from_raw_parts(key.ptr, key.len) };
+        (&*params.cast::<toml::Value>(), std::str::from_utf8(bytes))
+    };
+    let Ok(key) = key else { return priostack_abi::PS_ERR_PARAMS };
+    let mut v = value;
+    for part in key.split('.') {
+        let next = match v {
+            toml::Value::Array(a) => part.parse::<usize>().ok().and_then(|i| a.get(i)),
+            _ => v.get(part),
+        };
+        match next {
+            Some(next) => v = next,
+            None => return priostack_abi::PS_ERR_PARAMS,
+        }
+    }
+    let number = match v {
+        toml::Value::Float(f) => *f,
+        toml::Value::Integer(i) => *i as f64,
+        _ => return priostack_abi::PS_ERR_PARAMS,
+    };
+    // SAFETY: checked non-null; the plugin passes a writable f64.
+    unsafe { *out = number };
+    PS_OK
 }
 
 /// Creating a task instance failed.
@@ -361,6 +399,8 @@ impl TaskInstance {
             task_index: args.task_index as u32,
             inputs: inputs.len() as u32,
             input_names: inputs.as_ptr(),
+            params: args.params.map_or(&*EMPTY_PARAMS as *const toml::Value, |p| p as *const toml::Value).cast(),
+            param_f64: Some(param_f64),
         };
         let mut shape = PsTaskShape::default();
         let mut instance: *mut c_void = std::ptr::null_mut();
