@@ -237,3 +237,27 @@ fn missing_file_is_an_io_error_naming_it() {
     assert!(matches!(e, ConfigError::Io { .. }));
     assert!(e.to_string().contains("no-such-stack.toml"), "{e}");
 }
+
+#[test]
+fn a_task_without_name_is_called_by_its_position() {
+    let tail = "[[task]]\nname = \"a\"\nplugin = \"a\"\n[[task]]\nplugin = \"b\"\n";
+    let (loc, context, message) = invalid(tail);
+    assert_eq!(context, "task #2");
+    assert_eq!(message, "missing field `name`");
+    // serde reports a missing key at the table that lacks it: the second header.
+    let second = tail.rfind("[[task]]").unwrap();
+    assert_eq!(
+        (loc.line, loc.column),
+        line_col(&format!("{HEAD}{tail}"), HEAD.len() + second)
+    );
+}
+
+#[test]
+fn interleaved_sections_name_the_innermost() {
+    // `[composer]` sits between a task and that task's `[task.params]`; an error in
+    // `[composer]` must not be blamed on the task.
+    let tail = "[[task]]\nname = \"a\"\nplugin = \"a\"\n[composer]\ndamping = \"x\"\n[task.params]\ngain = 1\n";
+    let (_, context, message) = invalid(tail);
+    assert_eq!(context, "[composer]");
+    assert!(message.contains("invalid type"), "{message}");
+}

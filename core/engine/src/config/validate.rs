@@ -243,8 +243,8 @@ fn get<'a, 'i>(t: &'a DeTable<'i>, key: &str) -> Option<&'a Spanned<DeValue<'i>>
     t.iter().find(|(k, _)| k.get_ref() == key).map(|(_, v)| v)
 }
 
-/// Regions of the document and what to call them in messages, most specific
-/// first. Used to name the task / input behind a serde error.
+/// Regions of the document and what to call them in messages. Used to name the
+/// task / input behind a serde error.
 fn regions(root: &DeTable) -> Vec<(Range<usize>, String)> {
     let mut out = Vec::new();
     if let Some(DeValue::Array(tasks)) = get(root, "task").map(|v| v.get_ref()) {
@@ -290,10 +290,13 @@ fn regions(root: &DeTable) -> Vec<(Range<usize>, String)> {
     out
 }
 
+/// The smallest region containing `offset`: sections may interleave (a
+/// `[task.params]` table can follow `[composer]`), the innermost one is meant.
 fn context_at(regions: &[(Range<usize>, String)], offset: usize) -> String {
     regions
         .iter()
-        .find(|(r, _)| r.start <= offset && offset < r.end.max(r.start + 1))
+        .filter(|(r, _)| r.start <= offset && offset < r.end.max(r.start + 1))
+        .min_by_key(|(r, _)| r.end - r.start)
         .map_or_else(|| "top level".to_owned(), |(_, c)| c.clone())
 }
 
