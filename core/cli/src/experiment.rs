@@ -1,0 +1,174 @@
+//! `priostack experiment`: the paper's comparison (Section IV, Table I): every
+//! stack × start × seeded repetition in lockstep, in parallel on the cores.
+
+use crate::plot;
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use priostack_sim::experiment::{self, RunResult, RunSpec};
+use serde_json::json;
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Arguments of `priostack experiment`.
+#[derive(clap::Args, Debug)]
+pub struct ExperimentArgs {
+    /// Stacks to compare, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "configs/stacks/proxy_tact.toml,configs/stacks/tact.toml")]
+    pub stacks: Vec<PathBuf>,
+    /// Scene file.
+    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
+    pub scene: PathBuf,
+    /// Start poses, 1-based, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    pub starts: Vec<usize>,
+    /// Repetitions per stack and start (seeds 1..=reps).
+    #[arg(long, default_value_t = 5)]
+    pub reps: u64,
+    /// Also write every run as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Output folder: table.md, table.csv, runs.csv and one figure per stack and start (first repetition).
+    #[arg(long, default_value = "out/experiment")]
+    pub out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Give up a run after this much simulated time, s.
+    #[arg(long, default_value_t = 400.0)]
+    pub timeout: f64,
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, var.sqrt())
+}
+
+/// Run `priostack experiment`.
+pub fn run(args: &ExperimentArgs) -> Result<()> {
+    if args.starts.contains(&0) {
+        bail!("--starts are 1-based");
+    }
+    if args.reps == 0 {
+        bail!("--reps must be at least 1");
+    }
+    let mut specs = Vec::new();
+    for stack in &args.stacks {
+        for &start in &args.starts {
+            for rep in 1..=args.reps {
+                specs.push(RunSpec {
+                    stack: stack.clone(),
+                    scene: args.scene.clone(),
+                    start: start - 1,
+                    seed: rep,
+                    timeout: args.timeout,
+                    record_every: if rep == 1 { 10 } else { 0 },
+                });
+            }
+        }
+    }
+    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let bar = ProgressBar::new(specs.len() as u64);
+    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs {msg}").expect("valid template"));
+    let started = std::time::Instant::now();
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<RunResult, String>>>> = Mutex::new(vec![None; specs.len()].into_iter().map(|_: Option<()>| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(specs.len()) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(spec) = specs.get(i) else { break };
+                let r = experiment::run(spec, |_| {}).map_err(|e| format!("{e}"));
+                bar.inc(1);
+                results.lock().expect("no poisoned lock")[i] = Some(r);
+            });
+        }
+    });
+    bar.finish_with_message(format!("in {:.1} s", started.elapsed().as_secs_f64()));
+    let results: Vec<RunResult> = results
+        .into_inner()
+        .expect("no poisoned lock")
+        .into_iter()
+        .map(|r| r.expect("every run finished"))
+        .collect::<Result<_, _>>()
+        .map_err(anyhow::Error::msg)?;
+
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let mut table = String::new();
+    table.push_str("| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success |\n");
+    table.push_str("|---|---|---|---|---|---|\n");
+    let mut csv = String::from("start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs\n");
+    for &start in &args.starts {
+        for stack in &args.stacks {
+            let runs: Vec<&RunResult> = results.iter().filter(|r| r.spec.start == start - 1 && &r.spec.stack == stack).collect();
+            let pick = |f: fn(&RunResult) -> f64| runs.iter().map(|r| f(r)).collect::<Vec<_>>();
+            let (t, ts) = mean_std(&pick(|r| r.t));
+            let (tc, tcs) = mean_std(&pick(|r| r.t_c));
+            let (e, es) = mean_std(&pick(|r| r.mean_e));
+            let ok = runs.iter().filter(|r| r.success).count();
+            let name = experiment::stem(stack);
+            table.push_str(&format!(
+                "| {start} | {name} | {t:.2} ± {ts:.2} | {tc:.2} ± {tcs:.2} | {e:.4} ± {es:.4} | {ok}/{} |\n",
+                runs.len()
+            ));
+            csv.push_str(&format!("{start},{name},{t:.3},{ts:.3},{tc:.3},{tcs:.3},{e:.5},{es:.5},{ok},{}\n", runs.len()));
+        }
+    }
+    println!("\n{table}");
+    std::fs::write(args.out.join("table.md"), &table)?;
+    std::fs::write(args.out.join("table.csv"), &csv)?;
+    let mut runs_csv = std::io::BufWriter::new(std::fs::File::create(args.out.join("runs.csv"))?);
+    writeln!(runs_csv, "stack,start,rep,seed,t,t_c,mean_e,success,waypoints,max_dqdot,max_penetration,failure")?;
+    for r in &results {
+        writeln!(
+            runs_csv,
+            "{},{},{},{},{:.3},{:.3},{:.5},{},{},{:.6},{:.4},{}",
+            r.stack_name,
+            r.spec.start + 1,
+            r.spec.seed,
+            r.spec.seed,
+            r.t,
+            r.t_c,
+            r.mean_e,
+            r.success,
+            r.waypoints,
+            r.max_dqdot,
+            r.max_penetration,
+            r.failure.as_deref().unwrap_or("")
+        )?;
+    }
+    runs_csv.flush()?;
+    for r in results.iter().filter(|r| r.spec.seed == 1) {
+        let stem = format!("{}_start{}", r.stack_name, r.spec.start + 1);
+        plot::write_run(r, crate::sim::d_bar(&r.spec.stack), &args.out, &stem)?;
+    }
+    if let Some(path) = &args.json {
+        let runs: Vec<_> = results
+            .iter()
+            .map(|r| {
+                json!({
+                    "stack": r.stack_name, "start": r.spec.start + 1, "rep": r.spec.seed, "seed": r.spec.seed,
+                    "t": r.t, "t_c": r.t_c, "mean_e": r.mean_e, "success": r.success,
+                    "waypoints": r.waypoints, "max_dqdot": r.max_dqdot, "failure": r.failure,
+                })
+            })
+            .collect();
+        std::fs::write(path, serde_json::to_string_pretty(&json!({ "runs": runs }))?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let failed: Vec<_> = results.iter().filter(|r| !r.success).collect();
+    for r in &failed {
+        eprintln!(
+            "run {} start {} seed {} failed: {}",
+            r.stack_name,
+            r.spec.start + 1,
+            r.spec.seed,
+            r.failure.as_deref().unwrap_or("?")
+        );
+    }
+    println!("{} runs in {:.1} s; results in {}", results.len(), started.elapsed().as_secs_f64(), args.out.display());
+    Ok(())
+}

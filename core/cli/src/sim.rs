@@ -1,0 +1,70 @@
+//! `priostack sim`: one lockstep run of a stack on the built-in simulator,
+//! with its metrics printed and its Fig. 6-style figure written.
+
+use crate::plot;
+use anyhow::{Result, bail};
+use priostack_engine::config::{PerceptionSection, Stack};
+use priostack_sim::experiment::{self, RunSpec};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `priostack sim`.
+#[derive(clap::Args, Debug)]
+pub struct SimArgs {
+    /// Stack file.
+    pub stack: PathBuf,
+    /// Scene file (obstacles and start poses).
+    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
+    pub scene: PathBuf,
+    /// Start pose, 1-based.
+    #[arg(long, default_value_t = 1)]
+    pub start: usize,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder for the figure (PNG, SVG) and the CSV series.
+    #[arg(long, default_value = "out/sim")]
+    pub out: PathBuf,
+    /// Give up after this much simulated time, s.
+    #[arg(long, default_value_t = 400.0)]
+    pub timeout: f64,
+}
+
+/// The d̄ of the stack's first ToF input, for the figure's threshold line.
+pub fn d_bar(stack_path: &Path) -> Option<f64> {
+    let stack = Stack::load(stack_path).ok()?;
+    stack.perception.values().find_map(|p| match p {
+        PerceptionSection::Tof(t) => Some(t.max_distance),
+        PerceptionSection::Tactile(_) => None,
+    })
+}
+
+/// Run `priostack sim`.
+pub fn run(args: &SimArgs) -> Result<()> {
+    if args.start == 0 {
+        bail!("--start is 1-based");
+    }
+    let spec = RunSpec {
+        stack: args.stack.clone(),
+        scene: args.scene.clone(),
+        start: args.start - 1,
+        seed: args.seed,
+        timeout: args.timeout,
+        record_every: 10,
+    };
+    let result = experiment::run(&spec, |_| {})?;
+    println!("stack:      {}", result.stack_name);
+    println!("start:      {}  seed: {}", args.start, args.seed);
+    println!("t:          {:.2} s", result.t);
+    println!("t_c:        {:.2} s", result.t_c);
+    println!("mean ‖e‖:   {:.4} m", result.mean_e);
+    println!("waypoints:  {}", result.waypoints);
+    println!("max ‖Δq̇‖:   {:.5} rad/s per cycle", result.max_dqdot);
+    println!("success:    {}", result.success);
+    if let Some(f) = &result.failure {
+        println!("failure:    {f}");
+    }
+    let stem = format!("{}_start{}_seed{}", result.stack_name, args.start, args.seed);
+    plot::write_run(&result, d_bar(&args.stack), &args.out, &stem)?;
+    println!("figure:     {}", args.out.join(format!("{stem}.png")).display());
+    Ok(())
+}

@@ -1,0 +1,259 @@
+//! Building a [`Runtime`] from a validated [`Stack`]: robot model, calibrations,
+//! plugins, and every buffer the cycle will use, sized once here.
+
+use super::{InputState, Perception, Runtime, Status, TaskReport, TaskSlot};
+use crate::compose::{Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_limits};
+use crate::config::{InputKind, Location, PerceptionSection, PluginRef, Projector, Stack};
+use crate::host::{CreateArgs, CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path};
+use crate::perception::{
+    CalibrationError, ContactExtractor, ObstacleExtractor, SkinCalibration, SkinParams, TofCalibration, TofParams,
+};
+use crate::robot::{Kinematics, RobotError, RobotModel};
+use priostack_abi::PsFrame;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// Why a stack could not be turned into a runtime. Each names the place in
+/// the stack file and the task or input concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// The URDF could not be loaded or has no such chain.
+    #[error("{loc}: robot: {source}")]
+    Robot {
+        /// Where `[robot]` (or the offending link name) is written.
+        loc: Location,
+        /// Cause.
+        source: RobotError,
+    },
+    /// Joint limits are unusable.
+    #[error("{loc}: robot: {message}")]
+    Limits {
+        /// Where `[robot]` is written.
+        loc: Location,
+        /// What is wrong.
+        message: String,
+    },
+    /// A calibration file is invalid for this robot.
+    #[error("{loc}: input `{input}`: {source}")]
+    Calibration {
+        /// Where the input is declared.
+        loc: Location,
+        /// Input name.
+        input: String,
+        /// Cause.
+        source: CalibrationError,
+    },
+    /// A plugin could not be found, loaded or checked.
+    #[error("{loc}: task `{task}`: {source}")]
+    Plugin {
+        /// Where `plugin` is written.
+        loc: Location,
+        /// Task name.
+        task: String,
+        /// Cause.
+        source: LoadError,
+    },
+    /// A plugin refused its parameters or failed to start.
+    #[error("{loc}: {source}")]
+    Create {
+        /// Where the task is declared.
+        loc: Location,
+        /// Cause (names task and plugin).
+        source: CreateError,
+    },
+}
+
+/// Acceleration limits: the stack's, else the Franka table for a Panda.
+fn acceleration_limits(stack: &Stack, model: &RobotModel) -> Result<Vec<f64>, String> {
+    if let Some(q) = &stack.robot.qdd_max {
+        if q.len() != model.dof() {
+            return Err(format!("qdd_max has {} entries but the chain has {} joints", q.len(), model.dof()));
+        }
+        return Ok(q.clone());
+    }
+    let panda: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
+    if model.joint_names() == panda.as_slice() {
+        return Ok(franka_panda_limits().qdd_max);
+    }
+    Err(format!(
+        "qdd_max (joint acceleration limits, rad/s²) is required for this robot ({} joints: {})",
+        model.dof(),
+        model.joint_names().join(", ")
+    ))
+}
+
+pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
+    let robot_loc = stack.location(&stack.robot.span);
+    let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip).map_err(|source| {
+        let loc = match &source {
+            RobotError::UnknownLink { role, .. } if *role == "base" => stack.location(&stack.robot.base_span),
+            RobotError::UnknownLink { .. } => stack.location(&stack.robot.tip_span),
+            _ => robot_loc.clone(),
+        };
+        BuildError::Robot { loc, source }
+    })?;
+    let n = model.dof();
+    let kin = Kinematics::new(&model);
+    let dt = 1.0 / stack.robot.rate_hz;
+
+    let limits = model.limits();
+    let qdd_max = acceleration_limits(&stack, &model).map_err(|message| BuildError::Limits { loc: robot_loc.clone(), message })?;
+    let jl = JointLimitsConfig {
+        q_min: limits.q_min.clone(),
+        q_max: limits.q_max.clone(),
+        qd_max: limits.qd_max.iter().map(|v| v * stack.limits.velocity_scale).collect(),
+        qdd_max,
+        margin: stack.limits.joint_limit_margin,
+        gain: stack.limits.joint_limit_gain,
+    };
+    let saturator =
+        Saturator::try_new(jl, dt).map_err(|e| BuildError::Limits { loc: robot_loc.clone(), message: e.to_string() })?;
+
+    let link_index = |name: &str| model.link_index(name);
+    let mut inputs = Vec::with_capacity(stack.inputs.len());
+    let mut input_ids = HashMap::new();
+    for (name, section) in &stack.inputs {
+        let loc = stack.location(&section.span);
+        let calib_err = |source| BuildError::Calibration { loc: loc.clone(), input: name.clone(), source };
+        let perception = match (section.kind, section.calibration.as_ref(), stack.perception.get(name)) {
+            (InputKind::Tactile, Some(path), Some(PerceptionSection::Tactile(p))) => {
+                let calib = SkinCalibration::load(path, &link_index).map_err(calib_err)?;
+                let extractor = ContactExtractor::new(&calib, SkinParams { threshold: p.threshold, min_taxels: p.min_taxels as usize });
+                let contacts = extractor.new_output();
+                Perception::Skin { extractor, contacts }
+            }
+            (InputKind::Tof, Some(path), Some(PerceptionSection::Tof(p))) => {
+                let calib = TofCalibration::load(path, &link_index).map_err(calib_err)?;
+                let extractor = ObstacleExtractor::new(
+                    &calib,
+                    TofParams {
+                        max_distance: p.max_distance,
+                        eps: p.eps,
+                        min_points: p.min_points as usize,
+                        self_filter_margin: p.self_filter_margin,
+                    },
+                );
+                let obstacles = extractor.new_output();
+                Perception::Tof { extractor, obstacles }
+            }
+            _ => Perception::None,
+        };
+        input_ids.insert(name.clone(), inputs.len());
+        inputs.push(InputState {
+            name: name.clone(),
+            kind: section.kind,
+            max_age: section.max_age_ms * 1e-3,
+            on_stale: section.on_stale,
+            last_sequence: None,
+            last_stamp: f64::NEG_INFINITY,
+            stale: false,
+            perception,
+        });
+    }
+
+    let dirs = search_path(&stack.plugin_path);
+    let mut loaded: HashMap<std::path::PathBuf, Arc<Plugin>> = HashMap::new();
+    let mut tasks = Vec::with_capacity(stack.tasks.len());
+    let mut max_rows = n; // the joint-limit level has one row per joint
+    for task in &stack.tasks {
+        let plugin_loc = stack.location(&task.plugin_span);
+        let plugin_err = |source| BuildError::Plugin { loc: plugin_loc.clone(), task: task.name.clone(), source };
+        let path = match &task.plugin {
+            PluginRef::Path(p) => p.clone(),
+            PluginRef::Name(name) => find_plugin(name, &dirs).map_err(plugin_err)?,
+        };
+        let plugin = match loaded.get(&path) {
+            Some(p) => p.clone(),
+            None => {
+                let p = Plugin::load(&path).map_err(plugin_err)?;
+                loaded.insert(path.clone(), p.clone());
+                p
+            }
+        };
+        let params = toml::Value::Table(task.params.clone());
+        let input_names = task.uses.clone();
+        let instance = TaskInstance::create(
+            plugin,
+            &CreateArgs {
+                dof: n,
+                link_names: model.link_names(),
+                joint_names: model.joint_names(),
+                tip_link: model.tip(),
+                q_min: &limits.q_min,
+                q_max: &limits.q_max,
+                qd_max: &limits.qd_max,
+                rate_hz: stack.robot.rate_hz,
+                task_name: &task.name,
+                stack_path: &stack.path,
+                stack_text: &stack.text,
+                task_index: task.index,
+                inputs: &input_names,
+                params: Some(&params),
+            },
+        )
+        .map_err(|source| BuildError::Create { loc: stack.location(&task.span), source })?;
+        let m = instance.max_rows();
+        max_rows = max_rows.max(m);
+        let uses: Vec<usize> = task.uses.iter().map(|u| input_ids[u]).collect();
+        let (contact_cap, obstacle_cap) = uses.iter().fold((0, 0), |(c, o), &u| match &inputs[u].perception {
+            Perception::Skin { contacts, .. } => (c + contacts.capacity(), o),
+            Perception::Tof { obstacles, .. } => (c, o + obstacles.capacity()),
+            Perception::None => (c, o),
+        });
+        tasks.push(TaskSlot {
+            name: task.name.clone(),
+            form: instance.form(),
+            max_rows: m,
+            instance,
+            uses: uses.clone(),
+            on_error: task.on_error,
+            jacobian: vec![0.0; m * n],
+            reference: vec![0.0; m],
+            gradient: vec![0.0; n],
+            activation: vec![0.0; m],
+            contacts: Vec::with_capacity(contact_cap),
+            obstacles: Vec::with_capacity(obstacle_cap),
+            ps_inputs: Vec::with_capacity(uses.len()),
+            dropped: false,
+            report: TaskReport::default(),
+        });
+    }
+
+    let composer = Composer::new(
+        n,
+        max_rows,
+        ComposerConfig {
+            damping: stack.composer.damping,
+            sigma_threshold: stack.composer.sigma_threshold,
+            projector: match stack.composer.projector {
+                Projector::Recursive => ProjectorMode::Recursive,
+                Projector::Paper => ProjectorMode::Paper,
+            },
+        },
+    );
+    let links = model.link_names().len();
+    Ok(Runtime {
+        frames: vec![PsFrame::default(); links],
+        inputs,
+        tasks,
+        composer,
+        saturator,
+        jl_jacobian: vec![0.0; n * n],
+        jl_reference: vec![0.0; n],
+        jl_activation: vec![0.0; n],
+        jl_stats: Default::default(),
+        command: vec![0.0; n],
+        status: Status::Running,
+        last_fault: None,
+        stop_reason: None,
+        faults: Default::default(),
+        dt,
+        start_time: None,
+        time: 0.0,
+        cycle: 0,
+        last_cycle_ns: 0,
+        kin,
+        model,
+        stack,
+    })
+}

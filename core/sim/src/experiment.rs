@@ -1,0 +1,212 @@
+//! The paper's experiment (Section IV): one seeded lockstep run of a stack on
+//! a scene from a start pose, with the metrics of Table I (`t`, `t_c`, mean
+//! ‖e‖) and the signals of Fig. 6 recorded as a time series.
+//!
+//! Metrics, as in the paper:
+//! - `t`: time until the trajectory task reports done (back at S after C);
+//! - `t_c`: time during which the skin reports at least one contact (taxels
+//!   above the perception threshold);
+//! - `mean_e`: ‖e‖ of the trajectory task averaged over the whole run.
+
+use crate::lockstep::{Lockstep, LockstepError};
+use crate::{Scene, SceneError, SimConfig};
+use priostack_engine::config::{ConfigError, InputKind, Stack};
+use priostack_engine::cycle::{BuildError, Runtime, Status};
+use std::path::{Path, PathBuf};
+
+/// One run to make.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    /// Stack file.
+    pub stack: PathBuf,
+    /// Scene file.
+    pub scene: PathBuf,
+    /// Start pose index (0-based) in the scene.
+    pub start: usize,
+    /// Seed of the simulator's noise.
+    pub seed: u64,
+    /// Give up after this much simulated time, s.
+    pub timeout: f64,
+    /// Record one time-series sample every this many cycles (0 = none).
+    pub record_every: usize,
+}
+
+/// One recorded instant (Fig. 6 signals).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Record {
+    /// Time, s.
+    pub t: f64,
+    /// ‖e‖ of the trajectory task, m.
+    pub e: f64,
+    /// Mean resultant force over the perceived contacts (0 without contact), skin units.
+    pub contact_intensity: f64,
+    /// Number of perceived contacts.
+    pub contacts: usize,
+    /// Distance of the closest perceived obstacle to its ToF sensor, m (NaN when none).
+    pub obstacle_distance: f64,
+    /// Ground truth: closest ToF sensor ↔ box distance, m.
+    pub ring_distance: f64,
+    /// Contact task acting (some activation > 0).
+    pub contact_active: bool,
+    /// Avoidance task acting.
+    pub avoid_active: bool,
+    /// A waypoint was reached in this recording interval.
+    pub waypoint: bool,
+}
+
+/// Outcome of one run.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// The spec that made it.
+    pub spec: RunSpec,
+    /// Stack name (file stem).
+    pub stack_name: String,
+    /// Task completion time (the timeout when not completed), s.
+    pub t: f64,
+    /// Time in contact, s.
+    pub t_c: f64,
+    /// Mean ‖e‖, m.
+    pub mean_e: f64,
+    /// Completed without a safe stop before the timeout.
+    pub success: bool,
+    /// Waypoints reached (including the return to S).
+    pub waypoints: usize,
+    /// Largest ‖Δq̇‖ between consecutive commands, rad/s.
+    pub max_dqdot: f64,
+    /// Largest ground-truth capsule penetration into a box, m.
+    pub max_penetration: f64,
+    /// Why the run failed, if it did.
+    pub failure: Option<String>,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Recorded time series.
+    pub records: Vec<Record>,
+}
+
+/// A run could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Bad stack file.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Stack could not be loaded (robot, plugins, calibration).
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    /// Bad scene.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// Simulator set-up.
+    #[error(transparent)]
+    Lockstep(#[from] LockstepError),
+    /// The stack has no `trajectory` task to measure.
+    #[error("{0}: the stack has no task using the `trajectory` plugin; the experiment measures its ‖e‖")]
+    NoTrajectory(String),
+}
+
+fn task_by_plugin(runtime: &Runtime, plugin: &str) -> Option<usize> {
+    runtime.task_plugins().position(|(p, _)| p == plugin)
+}
+
+/// Make one run. `progress` is called about every simulated second with the
+/// simulated time.
+pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
+    let stack = Stack::load(&spec.stack)?;
+    let stack_name = stem(&spec.stack);
+    let runtime = Runtime::new(stack)?;
+    let scene = Scene::load(&spec.scene)?;
+    let config = SimConfig { seed: spec.seed, dt: runtime.dt(), ..SimConfig::default() };
+    let mut ls = Lockstep::new(runtime, scene, spec.start, config)?;
+    let rt = &ls.runtime;
+    let traj = task_by_plugin(rt, "trajectory").ok_or_else(|| RunError::NoTrajectory(spec.stack.display().to_string()))?;
+    let contact = task_by_plugin(rt, "contact");
+    let avoid = task_by_plugin(rt, "obstacle");
+    let kinds: Vec<InputKind> = rt.input_kinds().collect();
+    let skin = kinds.iter().position(|k| *k == InputKind::Tactile);
+    let tof = kinds.iter().position(|k| *k == InputKind::Tof);
+    let dt = rt.dt();
+    let n = rt.model().dof();
+
+    let mut records = Vec::new();
+    let mut prev_cmd = vec![0.0; n];
+    let (mut t_c, mut e_sum, mut cycles, mut waypoints) = (0.0, 0.0, 0u64, 0usize);
+    let (mut max_dqdot, mut max_pen): (f64, f64) = (0.0, 0.0);
+    let mut waypoint_pending = false;
+    let mut next_progress = 1.0;
+    let mut outcome: Option<(f64, bool, Option<String>)> = None;
+    while outcome.is_none() {
+        let info = ls.step()?;
+        cycles += 1;
+        let rt = &ls.runtime;
+        let cmd = rt.command();
+        let dq = cmd.iter().zip(&prev_cmd).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+        max_dqdot = max_dqdot.max(dq);
+        prev_cmd.copy_from_slice(cmd);
+        let e = rt.task_report(traj).map_or(0.0, |r| r.residual);
+        e_sum += e;
+        let contacts = skin.map_or(&[][..], |s| rt.contacts(s));
+        if !contacts.is_empty() {
+            t_c += dt;
+        }
+        let truth = ls.sim.ground_truth();
+        max_pen = max_pen.max(truth.max_capsule_penetration);
+        if info.milestone {
+            waypoints += 1;
+            waypoint_pending = true;
+        }
+        if spec.record_every > 0 && cycles % spec.record_every as u64 == 0 {
+            let obstacles = tof.map_or(&[][..], |s| rt.obstacles(s));
+            let obstacle_distance = obstacles
+                .iter()
+                .map(|o| (o.distance[0].powi(2) + o.distance[1].powi(2) + o.distance[2].powi(2)).sqrt())
+                .fold(f64::NAN, f64::min);
+            let active = |t: Option<usize>| t.and_then(|i| rt.task_report(i)).is_some_and(|r| r.ran && r.activation > 0.0);
+            records.push(Record {
+                t: info.time,
+                e,
+                contact_intensity: if contacts.is_empty() {
+                    0.0
+                } else {
+                    contacts.iter().map(|c| c.force).sum::<f64>() / contacts.len() as f64
+                },
+                contacts: contacts.len(),
+                obstacle_distance,
+                ring_distance: truth.min_ring_distance,
+                contact_active: active(contact),
+                avoid_active: active(avoid),
+                waypoint: std::mem::take(&mut waypoint_pending),
+            });
+        }
+        if info.time >= next_progress {
+            progress(info.time);
+            next_progress += 1.0;
+        }
+        if info.status != Status::Running {
+            let reason = rt.stop_reason().map(|f| rt.describe_fault(&f)).unwrap_or_else(|| "stopped".into());
+            outcome = Some((info.time, false, Some(format!("safe stop: {reason}"))));
+        } else if info.done {
+            outcome = Some((info.time + dt, true, None));
+        } else if info.time + dt >= spec.timeout {
+            outcome = Some((spec.timeout, false, Some(format!("timeout after {:.0} s", spec.timeout))));
+        }
+    }
+    let (t, success, failure) = outcome.expect("loop ends with an outcome");
+    Ok(RunResult {
+        spec: spec.clone(),
+        stack_name,
+        t,
+        t_c,
+        mean_e: e_sum / cycles.max(1) as f64,
+        success,
+        waypoints,
+        max_dqdot,
+        max_penetration: max_pen,
+        failure,
+        cycles,
+        records,
+    })
+}
+
+/// File stem of a path, for naming stacks in tables.
+pub fn stem(path: &Path) -> String {
+    path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
+}

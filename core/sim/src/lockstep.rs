@@ -1,0 +1,131 @@
+//! Lockstep runs: the simulator stands in for every input of a stack and the
+//! runtime's command drives the simulated arm, one control period at a time,
+//! as fast as the machine allows. Deterministic for a given seed.
+//!
+//! The stack file is used unchanged: whatever transport an input declares,
+//! in lockstep a `tactile` input reads the simulated skin and a `tof` input the
+//! simulated ToF ring, both generated from the same calibration files the
+//! perception reads.
+
+use crate::{Scene, SimConfig, SimError, Simulator};
+use priostack_abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
+use priostack_engine::config::InputKind;
+use priostack_engine::cycle::{InputSample, Runtime, SampleData, Status};
+use priostack_engine::perception::{SkinCalibration, TofCalibration};
+
+/// Most inputs a lockstep run can feed (sample slots live on the stack).
+pub const MAX_INPUTS: usize = 16;
+
+/// Setting up a lockstep run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    /// The simulator refused the scene, start or calibration.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// A calibration file could not be read for the simulator.
+    #[error("input `{input}`: {message}")]
+    Calibration {
+        /// Input name.
+        input: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The stack has more inputs than a lockstep run supports.
+    #[error("stack declares {0} inputs; lockstep runs support at most {MAX_INPUTS}")]
+    TooManyInputs(usize),
+    /// The stack declares two inputs of a kind the simulator has only one of.
+    #[error("inputs `{0}` and `{1}` are both {2}; the simulator has one sensor of each kind")]
+    Duplicate(String, String, &'static str),
+    /// The runtime refused a cycle (a bug: sample count mismatch).
+    #[error("runtime: {0}")]
+    Cycle(#[from] priostack_engine::cycle::CycleError),
+}
+
+/// One simulator plus one runtime, stepped together.
+pub struct Lockstep {
+    /// The simulated arm and sensors.
+    pub sim: Simulator,
+    /// The controller.
+    pub runtime: Runtime,
+    sources: Vec<InputKind>,
+}
+
+/// What one lockstep step observed (after the command was applied).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInfo {
+    /// Simulated time at the start of the step, s.
+    pub time: f64,
+    /// Runtime status after the step.
+    pub status: Status,
+    /// Some task raised `PS_FLAG_DONE`.
+    pub done: bool,
+    /// Some task raised `PS_FLAG_MILESTONE`.
+    pub milestone: bool,
+}
+
+impl Lockstep {
+    /// Put `runtime` in front of a simulator of `scene` at start pose `start`.
+    pub fn new(runtime: Runtime, scene: Scene, start: usize, config: SimConfig) -> Result<Lockstep, LockstepError> {
+        let kinds: Vec<(String, InputKind)> = runtime.input_names().map(str::to_owned).zip(runtime.input_kinds()).collect();
+        if kinds.len() > MAX_INPUTS {
+            return Err(LockstepError::TooManyInputs(kinds.len()));
+        }
+        let model = runtime.model().clone();
+        let link_index = |name: &str| model.link_index(name);
+        let mut skin = None;
+        let mut tof = None;
+        let mut seen: Vec<(&'static str, String)> = Vec::new();
+        for (name, kind) in &kinds {
+            let section = &runtime.stack().inputs[name];
+            let label = match kind {
+                InputKind::Tactile => "tactile",
+                InputKind::Tof => "tof",
+                _ => continue,
+            };
+            if let Some((_, other)) = seen.iter().find(|(l, _)| *l == label) {
+                return Err(LockstepError::Duplicate(other.clone(), name.clone(), label));
+            }
+            seen.push((label, name.clone()));
+            let path = section.calibration.as_ref().expect("config guarantees calibration for tactile/tof");
+            let err = |e: &dyn std::fmt::Display| LockstepError::Calibration { input: name.clone(), message: e.to_string() };
+            match kind {
+                InputKind::Tactile => skin = Some(SkinCalibration::load(path, &link_index).map_err(|e| err(&e))?),
+                InputKind::Tof => tof = Some(TofCalibration::load(path, &link_index).map_err(|e| err(&e))?),
+                _ => {}
+            }
+        }
+        let sim = Simulator::new(model, scene, skin, tof, start, config)?;
+        Ok(Lockstep { sim, runtime, sources: kinds.into_iter().map(|(_, k)| k).collect() })
+    }
+
+    /// One control period: sample the simulator, run a cycle, apply the
+    /// command. Allocation-free.
+    pub fn step(&mut self) -> Result<StepInfo, LockstepError> {
+        let time = self.sim.time();
+        let mut samples: [Option<InputSample<'_>>; MAX_INPUTS] = [None; MAX_INPUTS];
+        for (slot, kind) in samples.iter_mut().zip(&self.sources) {
+            *slot = match kind {
+                InputKind::Tactile => self.sim.tactile().map(|s| InputSample {
+                    sequence: s.sequence,
+                    stamp: s.stamp,
+                    data: SampleData::Tactile(s.data),
+                }),
+                InputKind::Tof => self.sim.tof().map(|s| InputSample {
+                    sequence: s.sequence,
+                    stamp: s.stamp,
+                    data: SampleData::Tof { distance_mm: s.distance_mm, status: s.status },
+                }),
+                _ => None,
+            };
+        }
+        let n = self.sources.len();
+        let command = self.runtime.step(time, self.sim.q(), &samples[..n])?;
+        self.sim.step(command);
+        let (mut done, mut milestone) = (false, false);
+        for r in self.runtime.task_reports() {
+            done |= r.flags & PS_FLAG_DONE != 0;
+            milestone |= r.flags & PS_FLAG_MILESTONE != 0;
+        }
+        Ok(StepInfo { time, status: self.runtime.status(), done, milestone })
+    }
+}
