@@ -1,0 +1,1 @@
+//! Tactile skin → contacts.

@@ -1,0 +1,1 @@
+//! ToF → obstacles.
