@@ -282,7 +282,10 @@ impl SkinCalibration {
         neighbour_start.push(0);
 
         for (pi, p) in raw.patch.iter().enumerate() {
-            if let Some(prev) = patches.iter().find(|q: &&SkinPatch| q.name == *p.name.get_ref()) {
+            if let Some(prev) = patches
+                .iter()
+                .find(|q: &&SkinPatch| q.name == *p.name.get_ref())
+            {
                 return Err(CalibrationError::Invalid {
                     at: at(p.name.span()),
                     message: format!("duplicate patch name '{}'", prev.name),
@@ -314,11 +317,15 @@ impl SkinCalibration {
                     ));
                 }
                 if !finite3(t.position.get_ref()) {
-                    return Err(taxel_err(t.position.span(), "position is not finite".into()));
+                    return Err(taxel_err(
+                        t.position.span(),
+                        "position is not finite".into(),
+                    ));
                 }
                 let normal = Vector3::from(*t.normal.get_ref());
                 let len = normal.norm();
-                if !((len - 1.0).abs() <= NORMAL_TOLERANCE) {
+                // Also rejects NaN lengths.
+                if (len - 1.0).abs().is_nan() || (len - 1.0).abs() > NORMAL_TOLERANCE {
                     return Err(taxel_err(
                         t.normal.span(),
                         format!(
@@ -382,11 +389,15 @@ impl SkinCalibration {
             neighbour_start,
             neighbour_ids,
         };
-        for a in 0..calib.len() {
+        for (a, span) in neighbour_span.iter().enumerate() {
             for &b in calib.neighbours(a) {
-                if calib.neighbours(b as usize).binary_search(&(a as u32)).is_err() {
+                if calib
+                    .neighbours(b as usize)
+                    .binary_search(&(a as u32))
+                    .is_err()
+                {
                     return Err(CalibrationError::Taxel {
-                        at: at(neighbour_span[a].clone()),
+                        at: at(span.clone()),
                         id: a,
                         message: format!(
                             "lists neighbour {b}, but taxel {b} does not list {a} (neighbours must be symmetric)"
@@ -675,7 +686,8 @@ mod tests {
             .join(name)
     }
 
-    const HEADER: &str = "[skin]\nname = \"t\"\nbaseline = 10000\nmin_raw = 1000\nmax_raw = 35000\n";
+    const HEADER: &str =
+        "[skin]\nname = \"t\"\nbaseline = 10000\nmin_raw = 1000\nmax_raw = 35000\n";
 
     fn skin(body: &str) -> Result<SkinCalibration, CalibrationError> {
         SkinCalibration::from_str(&format!("{HEADER}{body}"), Path::new("mem.toml"), &links)
@@ -728,8 +740,14 @@ mod tests {
     fn skin_errors() {
         let t0 = "{ id = 0, position = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }";
         // Unknown link, with line:column of the link value.
-        let e = skin(&format!("[[patch]]\nname = \"p\"\nlink = \"nope\"\ntaxels = [{t0}]\n")).unwrap_err();
-        assert_eq!(e.to_string(), "mem.toml:8:8: patch 'p': unknown link 'nope'");
+        let e = skin(&format!(
+            "[[patch]]\nname = \"p\"\nlink = \"nope\"\ntaxels = [{t0}]\n"
+        ))
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "mem.toml:8:8: patch 'p': unknown link 'nope'"
+        );
         // Ids must start at 0.
         let e = skin("[[patch]]\nname = \"p\"\nlink = \"panda_hand\"\ntaxels = [{ id = 1, position = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }]\n").unwrap_err();
         assert!(matches!(e, CalibrationError::Taxel { id: 1, .. }), "{e}");
@@ -775,7 +793,10 @@ mod tests {
         let s = c.sensors();
         assert_eq!(s.len(), 2);
         assert_eq!((s[0].zones, s[1].zones), (8, 4));
-        assert_eq!((s[0].fov_deg, s[0].max_range, s[0].rate_hz), (45.0, 4.0, 15.0));
+        assert_eq!(
+            (s[0].fov_deg, s[0].max_range, s[0].rate_hz),
+            (45.0, 4.0, 15.0)
+        );
         assert_eq!(s[1].rate_hz, 60.0);
         assert_eq!(c.total_zones(), 64 + 16);
         assert_eq!(c.zone_offset(1), 64);
@@ -788,7 +809,11 @@ mod tests {
     #[test]
     fn rpy_convention_is_urdf() {
         // R = Rz(y)·Ry(p)·Rx(r), checked on basis vectors: roll π/2 then yaw π/2.
-        let r = rotation_from_rpy([std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2]);
+        let r = rotation_from_rpy([
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+        ]);
         // Rx(π/2) y = z; Rz(π/2) z = z.
         assert!((r * Vector3::y() - Vector3::z()).norm() < 1e-12);
         // Rx(π/2) x = x; Rz(π/2) x = y.
@@ -799,9 +824,16 @@ mod tests {
     fn tof_errors() {
         let f = |body: &str| TofCalibration::from_str(body, Path::new("s.toml"), &links);
         let e = f("[[tof]]\nname = \"a\"\nlink = \"panda_link9\"\nposition = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\n").unwrap_err();
-        assert_eq!(e.to_string(), "s.toml:3:8: sensor 'a': unknown link 'panda_link9'");
+        assert_eq!(
+            e.to_string(),
+            "s.toml:3:8: sensor 'a': unknown link 'panda_link9'"
+        );
         let e = f("[defaults]\nzones = 0\n[[tof]]\nname = \"a\"\nlink = \"panda_link3\"\nposition = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\n").unwrap_err();
-        assert!(e.to_string().starts_with("s.toml:2:9: sensor 'a': zones = 0"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("s.toml:2:9: sensor 'a': zones = 0"),
+            "{e}"
+        );
         let e = f("[[tof]]\nname = \"a\"\nlink = \"panda_link3\"\nposition = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\nfov_deg = 200.0\n").unwrap_err();
         assert!(e.to_string().contains("fov_deg"), "{e}");
         let e = f("[[tof]]\nname = \"a\"\nlink = \"panda_link3\"\nposition = [0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\n").unwrap_err();
@@ -811,6 +843,10 @@ mod tests {
         let e = f("[defaults]\nzones = 8\n").unwrap_err();
         assert!(e.to_string().contains("no [[tof]]"), "{e}");
         let e = f("[[tof]]\nname = \"a\"\nlink = \"panda_link3\"\nposition = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\n[[tof]]\nname = \"a\"\nlink = \"panda_link3\"\nposition = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\n").unwrap_err();
-        assert!(e.to_string().starts_with("s.toml:7:8: sensor 'a': duplicate"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("s.toml:7:8: sensor 'a': duplicate"),
+            "{e}"
+        );
     }
 }

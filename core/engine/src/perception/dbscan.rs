@@ -271,16 +271,30 @@ mod tests {
             // coordinates (cell index sign) and some duplicated.
             let blobs = rng.random_range(1..6);
             let centres: Vec<Point3<f64>> = (0..blobs)
-                .map(|_| Point3::new(rng.random_range(-side..side), rng.random_range(-side..side), rng.random_range(-side..side)))
+                .map(|_| {
+                    Point3::new(
+                        rng.random_range(-side..side),
+                        rng.random_range(-side..side),
+                        rng.random_range(-side..side),
+                    )
+                })
                 .collect();
             for k in 0..n {
                 let p = if rng.random_bool(0.6) {
                     let c = centres[k % blobs];
-                    c + nalgebra::Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
+                    c + nalgebra::Vector3::new(
+                        rng.random_range(-0.05..0.05),
+                        rng.random_range(-0.05..0.05),
+                        rng.random_range(-0.05..0.05),
+                    )
                 } else if k > 0 && rng.random_bool(0.05) {
                     points[rng.random_range(0..k)]
                 } else {
-                    Point3::new(rng.random_range(-side..side), rng.random_range(-side..side), rng.random_range(-side..side))
+                    Point3::new(
+                        rng.random_range(-side..side),
+                        rng.random_range(-side..side),
+                        rng.random_range(-side..side),
+                    )
                 };
                 points.push(p);
             }
@@ -290,12 +304,18 @@ mod tests {
             let k = db.run(&points, eps, min_points, &mut labels);
             let (expected, ek) = brute(&points, eps, min_points);
             assert_eq!(k, ek, "case {case}: n {n} eps {eps} min {min_points}");
-            assert_eq!(labels, expected, "case {case}: n {n} eps {eps} min {min_points}");
+            assert_eq!(
+                labels, expected,
+                "case {case}: n {n} eps {eps} min {min_points}"
+            );
             total_clusters += k;
             total_noise += labels.iter().filter(|&&l| l == NOISE).count();
         }
         // The cases exercised both clusters and noise.
-        assert!(total_clusters > 100 && total_noise > 100, "{total_clusters} {total_noise}");
+        assert!(
+            total_clusters > 100 && total_noise > 100,
+            "{total_clusters} {total_noise}"
+        );
     }
 
     #[test]

@@ -92,8 +92,8 @@ pub use calibration::{
     CalibrationError, Location, SkinCalibration, SkinPatch, Taxel, TofCalibration, TofSensor,
 };
 pub use dbscan::Dbscan;
-
-
+pub use skin::{ContactExtractor, SkinParams};
+pub use tof::{ObstacleExtractor, TofParams, zone_direction, zone_point};
 
 /// VL53L5CX target status: range valid.
 pub const TOF_STATUS_VALID: u8 = 5;
