@@ -1,4 +1,4 @@
-//! DBSCAN (Ester et al., paper ref. [26]) over 3-D points with a uniform grid.
+//! DBSCAN (Ester et al., paper ref. \[26\]) over 3-D points with a uniform grid.
 //!
 //! Points are binned into cubic cells of side `eps`; a point's `eps`-ball lies
 //! in its own and the 26 adjacent cells, so a region query looks at those

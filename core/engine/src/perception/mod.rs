@@ -7,7 +7,7 @@
 //! - [`tof`]: ToF zone frame → [`PsObstacle`]s (paper Section II-B, eq. 1),
 //!   plus the zone geometry ([`zone_point`], [`zone_direction`]) the simulator
 //!   must use too.
-//! - [`dbscan`]: grid-accelerated DBSCAN (paper ref. [26]).
+//! - [`dbscan`]: grid-accelerated DBSCAN (paper ref. \[26\]).
 //!
 //! Link frames come in as `&[Isometry3<f64>]` (base ← link, indexed by link
 //! index) and link names are resolved at load time by a caller closure, so this
