@@ -31,10 +31,13 @@
 //!
 //! For fully active rows (`A = I`) and `σ_min(JP) ≥ σ_thr`, `X^⊕ = (JP)^#`, `P X^⊕ = X^⊕`
 //! (P is then an orthogonal projector) and this is the exact strict-priority recursion of
-//! DESIGN §5: eq. 6, 11 and 19 of the paper for its three tasks. A row with activation `a`
-//! contributes `O(a)` to `q̇` and to the projector when `a√·σ ≥ σ_thr` and `O(a²)` below, so
-//! both fade continuously to 0 as `a → 0`; plain row scaling of an undamped pseudo-inverse
-//! would instead jump at `a = 0⁺` (`(aJ)^#(aẋ) = J^# ẋ` for every `a > 0`). The leading `P` in
+//! DESIGN §5: eq. 6, 11 and 19 of the paper for its three tasks. `X^⊕` is a continuous (in
+//! fact Lipschitz) function of `J`, `P` and `a`, so `q̇` and `P` are continuous through
+//! activation ramps: a lone row with activation `a` contributes `a` times its full-activation
+//! share while `√a·σ ≥ σ_thr`, and its contribution vanishes like `O(a)` as `a → 0`. Plain row
+//! scaling of an undamped pseudo-inverse would instead jump at `a = 0⁺`
+//! (`(aJ)^#(aẋ) = J^# ẋ` for every `a > 0`). The steepest part of a ramp is where a singular
+//! value crosses the SVO band `[0, σ_thr]`: there `‖dq̇/da‖` is of order `‖ẋ − Jq̇‖/σ_thr`. The leading `P` in
 //! the reference update is a no-op when `P` is an orthogonal projector and keeps a partially
 //! active level from leaking into the row spaces of higher, fully active ones.
 //!
