@@ -50,16 +50,18 @@ static PsStr str(const char *s) {
     return v;
 }
 
-/* Optional marker so tests can prove a refused plugin never ran: when the
- * environment names a file, create() appends a line to it. */
+/* Optional marker so tests can prove a refused plugin never ran: built with
+ * -DPOSTURE_MARKER_FILE='"path"', create() appends a line to that file. */
 static void mark_called(const char *what) {
-    const char *path = getenv("POSTURE_C_MARKER");
-    if (path == NULL) return;
-    FILE *f = fopen(path, "a");
+#ifdef POSTURE_MARKER_FILE
+    FILE *f = fopen(POSTURE_MARKER_FILE, "a");
     if (f) {
         fprintf(f, "%s\n", what);
         fclose(f);
     }
+#else
+    (void)what;
+#endif
 }
 
 static PsStatus posture_create(const PsCreateInfo *info, PsTaskShape *shape, void **instance, PsErrorBuf err) {

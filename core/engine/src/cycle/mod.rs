@@ -694,11 +694,13 @@ impl Runtime {
     fn decelerate(&mut self) {
         let cfg = self.saturator.config();
         let last = self.saturator.last();
-        let mut factor: f64 = 1.0;
+        // Scaling v by s changes joint i by |v_i|(1 − s) ≤ qdd_i·dt for all i
+        // when s ≥ max_i (1 − qdd_i·dt/|v_i|): the fastest-braking joint sets it.
+        let mut factor: f64 = 0.0;
         for (i, v) in last.iter().enumerate() {
             let step = cfg.qdd_max[i] * self.dt;
             if v.abs() > 0.0 {
-                factor = factor.min((1.0 - step / v.abs()).max(0.0));
+                factor = factor.max(1.0 - step / v.abs());
             }
         }
         for (c, v) in self.command.iter_mut().zip(last) {

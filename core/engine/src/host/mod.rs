@@ -217,8 +217,9 @@ pub fn search_path(stack_dirs: &[PathBuf]) -> Vec<PathBuf> {
     if let Some(exe_dir) = std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)) {
         dirs.push(exe_dir.join("plugins"));
         dirs.push(exe_dir.clone());
-        // Test binaries live in target/<profile>/deps; the cdylibs one level up.
-        if exe_dir.ends_with("deps")
+        // Test and example binaries live in target/<profile>/{deps,examples};
+        // the workspace's cdylibs one level up.
+        if (exe_dir.ends_with("deps") || exe_dir.ends_with("examples"))
             && let Some(parent) = exe_dir.parent()
         {
             dirs.push(parent.to_path_buf());
