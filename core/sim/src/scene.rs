@@ -1,0 +1,350 @@
+//! The scene file: compliant box obstacles, the task's waypoints and the arm's
+//! start configurations (one TOML file per experiment, data only).
+//!
+//! ```toml
+//! [[box]]
+//! name = "left"
+//! center = [0.45, 0.35, 0.35]     # base frame, metres
+//! half_extents = [0.1, 0.05, 0.3]
+//! rpy = [0.0, 0.0, 0.0]           # optional, radians (roll about x, then pitch y, then yaw z)
+//! stiffness = 1000.0              # optional, N/m felt by each taxel per metre of penetration
+//!
+//! [[waypoint]]
+//! name = "A"
+//! position = [0.5, 0.0, 0.3]
+//!
+//! [[start]]
+//! name = "right"
+//! q = [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785]
+//! ```
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use toml::Spanned;
+
+/// Default box stiffness (N/m per taxel) when a box does not give one.
+pub const DEFAULT_STIFFNESS: f64 = 1000.0;
+
+/// One compliant box obstacle.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneBox {
+    /// Name, for messages and plots.
+    pub name: String,
+    /// Centre in the robot base frame, metres.
+    pub center: [f64; 3],
+    /// Half side lengths along the box's own axes, metres.
+    pub half_extents: [f64; 3],
+    /// Orientation (roll, pitch, yaw), radians, applied as Rz(yaw)·Ry(pitch)·Rx(roll).
+    pub rpy: [f64; 3],
+    /// Force per taxel per metre of penetration, N/m.
+    pub stiffness: f64,
+}
+
+/// A named joint configuration the arm can start from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StartPose {
+    /// Name, e.g. "right".
+    pub name: String,
+    /// Joint positions, radians.
+    pub q: Vec<f64>,
+}
+
+/// A loaded scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    /// Obstacles.
+    pub boxes: Vec<SceneBox>,
+    /// Task waypoints in file order: (position in the base frame, name).
+    pub waypoints: Vec<([f64; 3], String)>,
+    /// Start configurations in file order.
+    pub starts: Vec<StartPose>,
+    /// The file this scene came from.
+    pub path: PathBuf,
+}
+
+/// Why a scene file could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file could not be read.
+    #[error("{path}: cannot read scene file: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for the scene schema, or a value is out of range.
+    #[error("{path}:{line}:{column}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    #[serde(default, rename = "box")]
+    boxes: Vec<RawBox>,
+    #[serde(default, rename = "waypoint")]
+    waypoints: Vec<RawWaypoint>,
+    #[serde(default, rename = "start")]
+    starts: Vec<RawStart>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBox {
+    name: Spanned<String>,
+    center: Spanned<[f64; 3]>,
+    half_extents: Spanned<[f64; 3]>,
+    #[serde(default)]
+    rpy: Option<Spanned<[f64; 3]>>,
+    #[serde(default)]
+    stiffness: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWaypoint {
+    name: Spanned<String>,
+    position: Spanned<[f64; 3]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStart {
+    name: Spanned<String>,
+    q: Spanned<Vec<f64>>,
+}
+
+/// 1-based (line, column) of a byte offset.
+pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    (line, before[line_start..].chars().count() + 1)
+}
+
+impl Scene {
+    /// Load and validate a scene file.
+    pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Scene::parse(&text, path)
+    }
+
+    /// Parse scene text; `path` is used for messages and stored in the scene.
+    pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
+        let invalid = |span: Range<usize>, message: String| {
+            let (line, column) = line_col(text, span.start);
+            SceneError::Invalid {
+                path: path.to_path_buf(),
+                line,
+                column,
+                message,
+            }
+        };
+        let raw: RawScene = toml::from_str(text).map_err(|e| {
+            invalid(
+                e.span().unwrap_or(0..0),
+                e.message().trim_end().to_string(),
+            )
+        })?;
+
+        let finite3 = |v: &Spanned<[f64; 3]>, what: &str, owner: &str| {
+            if v.get_ref().iter().all(|x| x.is_finite()) {
+                Ok(*v.get_ref())
+            } else {
+                Err(invalid(
+                    v.span(),
+                    format!("{owner}: {what} must be finite, got {:?}", v.get_ref()),
+                ))
+            }
+        };
+        let mut names: Vec<&str> = Vec::new();
+        let mut boxes = Vec::with_capacity(raw.boxes.len());
+        for b in &raw.boxes {
+            let name = b.name.get_ref();
+            let owner = format!("box \"{name}\"");
+            if names.contains(&name.as_str()) {
+                return Err(invalid(
+                    b.name.span(),
+                    format!("duplicate box name \"{name}\""),
+                ));
+            }
+            names.push(name);
+            let center = finite3(&b.center, "center", &owner)?;
+            let half_extents = finite3(&b.half_extents, "half_extents", &owner)?;
+            if half_extents.iter().any(|&h| h <= 0.0) {
+                return Err(invalid(
+                    b.half_extents.span(),
+                    format!("{owner}: half_extents must be > 0, got {half_extents:?}"),
+                ));
+            }
+            let rpy = match &b.rpy {
+                Some(r) => finite3(r, "rpy", &owner)?,
+                None => [0.0; 3],
+            };
+            let stiffness = match &b.stiffness {
+                Some(s) if !(s.get_ref().is_finite() && *s.get_ref() > 0.0) => {
+                    return Err(invalid(
+                        s.span(),
+                        format!(
+                            "{owner}: stiffness must be a finite value > 0 N/m, got {}",
+                            s.get_ref()
+                        ),
+                    ));
+                }
+                Some(s) => *s.get_ref(),
+                None => DEFAULT_STIFFNESS,
+            };
+            boxes.push(SceneBox {
+                name: name.clone(),
+                center,
+                half_extents,
+                rpy,
+                stiffness,
+            });
+        }
+        let mut waypoints = Vec::with_capacity(raw.waypoints.len());
+        for w in &raw.waypoints {
+            let name = w.name.get_ref();
+            if waypoints.iter().any(|(_, n): &([f64; 3], String)| n == name) {
+                return Err(invalid(
+                    w.name.span(),
+                    format!("duplicate waypoint name \"{name}\""),
+                ));
+            }
+            let p = finite3(&w.position, "position", &format!("waypoint \"{name}\""))?;
+            waypoints.push((p, name.clone()));
+        }
+        let mut starts: Vec<StartPose> = Vec::with_capacity(raw.starts.len());
+        for s in &raw.starts {
+            let name = s.name.get_ref();
+            if starts.iter().any(|p| &p.name == name) {
+                return Err(invalid(
+                    s.name.span(),
+                    format!("duplicate start name \"{name}\""),
+                ));
+            }
+            let q = s.q.get_ref();
+            if q.is_empty() || q.iter().any(|x| !x.is_finite()) {
+                return Err(invalid(
+                    s.q.span(),
+                    format!("start \"{name}\": q must be a non-empty list of finite radians"),
+                ));
+            }
+            starts.push(StartPose {
+                name: name.clone(),
+                q: q.clone(),
+            });
+        }
+        Ok(Scene {
+            boxes,
+            waypoints,
+            starts,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The waypoint called `name`, if any.
+    pub fn waypoint(&self, name: &str) -> Option<[f64; 3]> {
+        self.waypoints
+            .iter()
+            .find(|(_, n)| n == name)
+            .map(|(p, _)| *p)
+    }
+
+    /// Index of the start pose called `name`, if any.
+    pub fn start_index(&self, name: &str) -> Option<usize> {
+        self.starts.iter().position(|s| s.name == name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scene, SceneError> {
+        Scene::parse(text, Path::new("test.toml"))
+    }
+
+    fn err_at(text: &str) -> (usize, usize, String) {
+        match parse(text) {
+            Err(SceneError::Invalid {
+                line,
+                column,
+                message,
+                ..
+            }) => (line, column, message),
+            other => panic!("expected an Invalid error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn parses_boxes_waypoints_starts_in_order() {
+        let s = parse(
+            "[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [0.1, 0.2, 0.3]\n\
+             [[box]]\nname = \"b\"\ncenter = [0, 0, 0]\nhalf_extents = [1, 1, 1]\nrpy = [0, 0, 1.5]\nstiffness = 50.0\n\
+             [[waypoint]]\nname = \"B\"\nposition = [1, 0, 0]\n[[waypoint]]\nname = \"A\"\nposition = [0, 1, 0]\n\
+             [[start]]\nname = \"s\"\nq = [0.1, 0.2]\n",
+        )
+        .unwrap();
+        assert_eq!(s.boxes.len(), 2);
+        assert_eq!(s.boxes[0].stiffness, DEFAULT_STIFFNESS);
+        assert_eq!(s.boxes[0].rpy, [0.0; 3]);
+        assert_eq!(s.boxes[1].rpy, [0.0, 0.0, 1.5]);
+        assert_eq!(s.boxes[1].stiffness, 50.0);
+        assert_eq!(s.waypoints[0].1, "B");
+        assert_eq!(s.waypoint("A"), Some([0.0, 1.0, 0.0]));
+        assert_eq!(s.starts[0].q, vec![0.1, 0.2]);
+        assert_eq!(s.start_index("s"), Some(0));
+    }
+
+    #[test]
+    fn unknown_key_reports_line_and_column() {
+        let (line, col, msg) =
+            err_at("[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [1, 1, 1]\n  colour = 3\n");
+        assert_eq!((line, col), (5, 3), "{msg}");
+        assert!(msg.contains("colour"), "{msg}");
+    }
+
+    #[test]
+    fn bad_values_report_line_and_column() {
+        let (line, col, msg) =
+            err_at("[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [1, -1, 1]\n");
+        assert_eq!((line, col), (4, 16), "{msg}");
+        assert!(msg.contains("box \"a\""), "{msg}");
+        let (line, _, msg) = err_at(
+            "[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [1, 1, 1]\nstiffness = 0.0\n",
+        );
+        assert_eq!(line, 5, "{msg}");
+        let (line, _, msg) = err_at("[[start]]\nname = \"s\"\nq = []\n");
+        assert_eq!(line, 3, "{msg}");
+        let (line, _, msg) = err_at("[[waypoint]]\nname = \"A\"\nposition = [1, 2]\n");
+        assert_eq!(line, 3, "{msg}");
+        let (line, _, msg) = err_at(
+            "[[waypoint]]\nname = \"A\"\nposition = [1, 2, 3]\n[[waypoint]]\nname = \"A\"\nposition = [1, 2, 3]\n",
+        );
+        assert_eq!(line, 5, "{msg}");
+        assert!(msg.contains("duplicate"), "{msg}");
+    }
+
+    #[test]
+    fn missing_file_names_the_path() {
+        let e = Scene::load(Path::new("/nonexistent/scene.toml")).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/scene.toml"));
+    }
+}
