@@ -136,7 +136,12 @@ fn cylinder(
 }
 
 /// Attach ids and distance-based neighbours to surface samples.
-fn patch(name: &str, link: &str, first_id: usize, samples: &[(Point3<f64>, Vector3<f64>)]) -> PatchSpec {
+fn patch(
+    name: &str,
+    link: &str,
+    first_id: usize,
+    samples: &[(Point3<f64>, Vector3<f64>)],
+) -> PatchSpec {
     let taxels = samples
         .iter()
         .enumerate()
@@ -281,7 +286,9 @@ mod tests {
     use std::path::PathBuf;
 
     fn repo_file(rel: &str) -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(rel)
     }
 
     /// The committed file must equal the generator; with PRIOSTACK_REGEN=1 it is rewritten.
@@ -291,8 +298,9 @@ mod tests {
             std::fs::create_dir_all(path.parent().unwrap()).unwrap();
             std::fs::write(&path, text).unwrap();
         }
-        let committed = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("{}: {e}; regenerate with PRIOSTACK_REGEN=1", path.display()));
+        let committed = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+            panic!("{}: {e}; regenerate with PRIOSTACK_REGEN=1", path.display())
+        });
         assert!(
             committed == text,
             "{} differs from the generator; regenerate with \
@@ -316,8 +324,16 @@ mod tests {
         let patches = panda_skin_layout();
         let forearm = &patches[0];
         let hand = &patches[1];
-        assert!((570..=610).contains(&forearm.taxels.len()), "{}", forearm.taxels.len());
-        assert!((580..=620).contains(&hand.taxels.len()), "{}", hand.taxels.len());
+        assert!(
+            (570..=610).contains(&forearm.taxels.len()),
+            "{}",
+            forearm.taxels.len()
+        );
+        assert!(
+            (580..=620).contains(&hand.taxels.len()),
+            "{}",
+            hand.taxels.len()
+        );
         let caps = |link: &str| -> Vec<Cap> {
             if link == "panda_link5" {
                 link5_capsules().to_vec()
@@ -352,12 +368,25 @@ mod tests {
         let mut four = 0;
         for t in &all {
             assert!(!t.neighbours.is_empty(), "taxel {} isolated", t.id);
-            assert!(t.neighbours.len() <= 8, "taxel {}: {:?}", t.id, t.neighbours);
+            assert!(
+                t.neighbours.len() <= 8,
+                "taxel {}: {:?}",
+                t.id,
+                t.neighbours
+            );
             four += usize::from(t.neighbours.len() == 4);
             for &n in &t.neighbours {
-                assert!(all[n].neighbours.contains(&t.id), "{} -> {n} not symmetric", t.id);
+                assert!(
+                    all[n].neighbours.contains(&t.id),
+                    "{} -> {n} not symmetric",
+                    t.id
+                );
                 let d = (all[n].position - t.position).norm();
-                assert!(d > TAXEL_DIAMETER && d <= NEIGHBOUR_DISTANCE, "{} -> {n}: {d}", t.id);
+                assert!(
+                    d > TAXEL_DIAMETER && d <= NEIGHBOUR_DISTANCE,
+                    "{} -> {n}: {d}",
+                    t.id
+                );
             }
         }
         assert!(four * 2 > all.len(), "most taxels are interior grid points");

@@ -1,5 +1,23 @@
 //! priostack's built-in simulator: a kinematic, deterministic, seeded Panda
-//! among compliant boxes, with a tactile skin and an elbow ring of ToF sensors.
+//! among compliant boxes, with a tactile skin and an elbow ring of ToF sensors
+//! (DESIGN §8).
+//!
+//! - [`scene`]: the scene file (boxes, waypoints, start poses).
+//! - [`layout`]: generators of the committed skin and ToF ring description files.
+//! - [`sim`]: the [`Simulator`] itself, stepped in lockstep by the caller.
+//!
+//! Sensor models: a taxel inside a box at depth δ feels `stiffness·δ` newtons
+//! (per taxel); a share of it spreads to its neighbours; raw = baseline +
+//! sensitivity·force + Gaussian noise, clamped to the calibration's range. A
+//! ToF zone casts `n×n` sub-rays against the boxes and the robot's own capsules
+//! and reports the nearest perpendicular distance plus Gaussian noise.
+//! Randomness comes from ChaCha8 streams seeded by [`SimConfig::seed`].
 
 pub mod layout;
 pub mod scene;
+pub mod sim;
+
+pub use scene::{Scene, SceneBox, SceneError, StartPose};
+pub use sim::{
+    GroundTruth, SensorSample, SimConfig, SimError, Simulator, TOF_STATUS_DROPPED, TofSample,
+};

@@ -156,12 +156,8 @@ impl Scene {
                 message,
             }
         };
-        let raw: RawScene = toml::from_str(text).map_err(|e| {
-            invalid(
-                e.span().unwrap_or(0..0),
-                e.message().trim_end().to_string(),
-            )
-        })?;
+        let raw: RawScene = toml::from_str(text)
+            .map_err(|e| invalid(e.span().unwrap_or(0..0), e.message().trim_end().to_string()))?;
 
         let finite3 = |v: &Spanned<[f64; 3]>, what: &str, owner: &str| {
             if v.get_ref().iter().all(|x| x.is_finite()) {
@@ -221,7 +217,10 @@ impl Scene {
         let mut waypoints = Vec::with_capacity(raw.waypoints.len());
         for w in &raw.waypoints {
             let name = w.name.get_ref();
-            if waypoints.iter().any(|(_, n): &([f64; 3], String)| n == name) {
+            if waypoints
+                .iter()
+                .any(|(_, n): &([f64; 3], String)| n == name)
+            {
                 return Err(invalid(
                     w.name.span(),
                     format!("duplicate waypoint name \"{name}\""),
@@ -315,8 +314,9 @@ mod tests {
 
     #[test]
     fn unknown_key_reports_line_and_column() {
-        let (line, col, msg) =
-            err_at("[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [1, 1, 1]\n  colour = 3\n");
+        let (line, col, msg) = err_at(
+            "[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [1, 1, 1]\n  colour = 3\n",
+        );
         assert_eq!((line, col), (5, 3), "{msg}");
         assert!(msg.contains("colour"), "{msg}");
     }

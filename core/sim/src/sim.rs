@@ -1,0 +1,892 @@
+//! The lockstep simulator: integrates the commanded joint velocity, finds
+//! taxel and capsule penetrations into the compliant boxes, and renders skin
+//! and ToF frames at their own rates.
+//!
+//! Every geometric query goes through parry3d (cuboids, capsules, rays); the
+//! only arithmetic done here is bounding-sphere culling and the sensor models.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
+use parry3d_f64::query::{self, PointQuery, Ray, RayCast};
+use parry3d_f64::shape::{Capsule, Cuboid};
+use priostack_engine::perception::{
+    SkinCalibration, TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TofCalibration,
+};
+use priostack_engine::robot::{Kinematics, RobotModel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use crate::scene::Scene;
+
+/// VL53L5CX status the simulator writes for a randomly dropped zone
+/// ("range valid but no wrap-around check", not usable): any status other
+/// than 5 or 9 is invalid for the perception.
+pub const TOF_STATUS_DROPPED: u8 = 4;
+
+/// Simulation parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Seed of every random stream (sensor noise, dropouts).
+    pub seed: u64,
+    /// Integration step, seconds.
+    pub dt: f64,
+    /// Standard deviation of the ToF distance noise, metres.
+    pub tof_noise_sigma: f64,
+    /// Probability that a zone with a target reports an invalid status instead.
+    pub tof_dropout: f64,
+    /// Sub-rays per zone side: each zone casts `n × n` rays and reports the nearest.
+    pub tof_subrays: usize,
+    /// ToF frame rate, Hz.
+    pub tof_rate_hz: f64,
+    /// Standard deviation of the taxel noise, raw counts.
+    pub tactile_noise_sigma: f64,
+    /// Raw counts per newton of taxel force.
+    pub skin_sensitivity: f64,
+    /// Share of a taxel's force that it passes on to its neighbours (spatial blur), in [0, 1).
+    pub skin_spread: f64,
+    /// Skin frame rate, Hz.
+    pub skin_rate_hz: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            seed: 0,
+            dt: 0.001,
+            tof_noise_sigma: 0.007,
+            tof_dropout: 0.01,
+            tof_subrays: 2,
+            tof_rate_hz: 15.0,
+            tactile_noise_sigma: 20.0,
+            // With the default box stiffness (1000 N/m) a taxel 1 mm deep feels 1 N:
+            // 1000 counts; a light 1–2 mm brush over a few taxels sums to a few thousand,
+            // a 25 mm push saturates a taxel (25000 counts above baseline).
+            skin_sensitivity: 1000.0,
+            skin_spread: 0.3,
+            skin_rate_hz: 20.0,
+        }
+    }
+}
+
+/// Why a simulator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The start index is not in the scene.
+    #[error("{scene}: start index {index} out of range ({count} start poses)")]
+    NoSuchStart {
+        /// Scene file.
+        scene: String,
+        /// Requested index.
+        index: usize,
+        /// Number of start poses.
+        count: usize,
+    },
+    /// The start pose has the wrong number of joints or violates a limit.
+    #[error("{scene}: start \"{name}\": {message}")]
+    BadStart {
+        /// Scene file.
+        scene: String,
+        /// Start pose name.
+        name: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A configuration value is out of range.
+    #[error("simulator config: {0}")]
+    Config(String),
+    /// A calibration refers to a link the robot model does not have.
+    #[error("{what} refers to link index {link}, the robot model has {links} links")]
+    BadLink {
+        /// Which calibration entry.
+        what: String,
+        /// The link index.
+        link: usize,
+        /// Number of model links.
+        links: usize,
+    },
+}
+
+/// A borrowed sensor frame.
+#[derive(Clone, Copy, Debug)]
+pub struct SensorSample<'a, T: ?Sized> {
+    /// Frame counter, from 0.
+    pub sequence: u64,
+    /// Simulated time the frame was taken, seconds.
+    pub stamp: f64,
+    /// The frame.
+    pub data: &'a T,
+}
+
+/// A borrowed ToF frame: sensor-major, zone `i·zones + j` within a sensor.
+#[derive(Clone, Copy, Debug)]
+pub struct TofSample<'a> {
+    /// Frame counter, from 0.
+    pub sequence: u64,
+    /// Simulated time the frame was taken, seconds.
+    pub stamp: f64,
+    /// Perpendicular distance per zone, millimetres (0 when there is no target).
+    pub distance_mm: &'a [u16],
+    /// VL53L5CX status per zone.
+    pub status: &'a [u8],
+}
+
+/// What really happened at the current step (not visible to the controller).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GroundTruth {
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// Sum of the taxel contact forces (stiffness × depth), N: what the skin feels, noise-free.
+    pub contact_force: f64,
+    /// Deepest taxel penetration into a box, metres.
+    pub max_taxel_penetration: f64,
+    /// Deepest robot capsule penetration into a box, metres.
+    pub max_capsule_penetration: f64,
+    /// Whether any taxel or capsule is inside a box.
+    pub in_contact: bool,
+    /// Bit `l` set: link `l` has a taxel or capsule inside a box.
+    pub contact_links: u64,
+    /// Bit `l` set: a capsule of link `l` is inside a box but none of its taxels is (unsensed collision).
+    pub unsensed_links: u64,
+    /// Smallest distance from a ToF sensor origin to a box, metres (infinite without ToF or boxes).
+    pub min_ring_distance: f64,
+}
+
+impl GroundTruth {
+    /// Whether link `link` is in contact.
+    pub fn link_in_contact(&self, link: usize) -> bool {
+        link < 64 && self.contact_links & (1 << link) != 0
+    }
+}
+
+struct Obstacle {
+    iso: Isometry3<f64>,
+    shape: Cuboid,
+    aabb: Aabb,
+    /// Bounding sphere radius about `iso.translation`.
+    radius: f64,
+    stiffness: f64,
+}
+
+/// Taxels of one link, contiguous ids, with a link-frame bounding sphere for culling.
+struct SkinGroup {
+    link: usize,
+    taxels: std::ops::Range<usize>,
+    center: Point3<f64>,
+    radius: f64,
+}
+
+struct Skin {
+    link: Vec<usize>,
+    position: Vec<Point3<f64>>,
+    groups: Vec<SkinGroup>,
+    neighbour_start: Vec<usize>,
+    neighbour_ids: Vec<u32>,
+    baseline: f64,
+    min_raw: f64,
+    max_raw: f64,
+    depth: Vec<f64>,
+    force: Vec<f64>,
+    spread: Vec<f64>,
+    raw: Vec<u16>,
+    any_force: bool,
+    sequence: u64,
+    stamp: f64,
+    next_due: f64,
+}
+
+struct TofMount {
+    link: usize,
+    pose: Isometry3<f64>,
+    zones: usize,
+    max_range: f64,
+    /// Sub-ray unit directions in the sensor frame, zone-major (`zones² · subrays²`).
+    dirs: std::ops::Range<usize>,
+    /// Cosine and sine of the culling cone half-angle (the zone grid's diagonal).
+    cone_cos: f64,
+    cone_sin: f64,
+    /// First zone in a frame.
+    offset: usize,
+}
+
+#[derive(Clone, Copy)]
+enum Target {
+    Box(usize),
+    Capsule(usize),
+}
+
+struct Tof {
+    mounts: Vec<TofMount>,
+    dirs: Vec<Vector3<f64>>,
+    subrays: usize,
+    distance_mm: Vec<u16>,
+    status: Vec<u8>,
+    targets: Vec<Target>,
+    sequence: u64,
+    stamp: f64,
+    next_due: f64,
+}
+
+/// The simulator (see the [crate docs](crate)).
+pub struct Simulator {
+    model: Arc<RobotModel>,
+    kin: Kinematics,
+    scene: Scene,
+    config: SimConfig,
+    steps: u64,
+    time: f64,
+    q: Vec<f64>,
+    qdot: Vec<f64>,
+    obstacles: Vec<Obstacle>,
+    capsules: Vec<(Point3<f64>, Point3<f64>, f64)>,
+    capsule_depth: Vec<f64>,
+    skin: Option<Skin>,
+    tof: Option<Tof>,
+    skin_rng: ChaCha8Rng,
+    tof_rng: ChaCha8Rng,
+}
+
+fn box_iso(center: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(center[0], center[1], center[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
+fn positive(name: &str, v: f64) -> Result<(), SimError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::Config(format!(
+            "{name} must be finite and > 0, got {v}"
+        )))
+    }
+}
+
+fn non_negative(name: &str, v: f64) -> Result<(), SimError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::Config(format!(
+            "{name} must be finite and >= 0, got {v}"
+        )))
+    }
+}
+
+impl Simulator {
+    /// Builds a simulator with the arm at `scene.starts[start]`, at rest, and
+    /// renders the first skin and ToF frames (time 0).
+    pub fn new(
+        model: impl Into<Arc<RobotModel>>,
+        scene: Scene,
+        skin: Option<SkinCalibration>,
+        tof: Option<TofCalibration>,
+        start: usize,
+        config: SimConfig,
+    ) -> Result<Simulator, SimError> {
+        let model = model.into();
+        let scene_name = scene.path.display().to_string();
+        positive("dt", config.dt)?;
+        positive("skin_rate_hz", config.skin_rate_hz)?;
+        positive("tof_rate_hz", config.tof_rate_hz)?;
+        non_negative("tof_noise_sigma", config.tof_noise_sigma)?;
+        non_negative("tactile_noise_sigma", config.tactile_noise_sigma)?;
+        non_negative("skin_sensitivity", config.skin_sensitivity)?;
+        if !(0.0..1.0).contains(&config.skin_spread) {
+            return Err(SimError::Config(format!(
+                "skin_spread must be in [0, 1), got {}",
+                config.skin_spread
+            )));
+        }
+        if !(0.0..=1.0).contains(&config.tof_dropout) {
+            return Err(SimError::Config(format!(
+                "tof_dropout must be in [0, 1], got {}",
+                config.tof_dropout
+            )));
+        }
+        if !(1..=8).contains(&config.tof_subrays) {
+            return Err(SimError::Config(format!(
+                "tof_subrays must be in 1..=8, got {}",
+                config.tof_subrays
+            )));
+        }
+
+        let pose = scene
+            .starts
+            .get(start)
+            .ok_or_else(|| SimError::NoSuchStart {
+                scene: scene_name.clone(),
+                index: start,
+                count: scene.starts.len(),
+            })?;
+        let dof = model.dof();
+        if pose.q.len() != dof {
+            return Err(SimError::BadStart {
+                scene: scene_name,
+                name: pose.name.clone(),
+                message: format!("q has {} joints, the robot has {dof}", pose.q.len()),
+            });
+        }
+        let limits = model.limits();
+        for (j, &qj) in pose.q.iter().enumerate() {
+            if qj < limits.q_min[j] || qj > limits.q_max[j] {
+                return Err(SimError::BadStart {
+                    scene: scene_name,
+                    name: pose.name.clone(),
+                    message: format!(
+                        "q[{j}] = {qj} is outside the limits [{}, {}] of {}",
+                        limits.q_min[j],
+                        limits.q_max[j],
+                        model.joint_names()[j]
+                    ),
+                });
+            }
+        }
+        let q = pose.q.clone();
+
+        let obstacles = scene
+            .boxes
+            .iter()
+            .map(|b| {
+                let iso = box_iso(b.center, b.rpy);
+                let shape = Cuboid::new(Vector3::from(b.half_extents));
+                Obstacle {
+                    aabb: shape.aabb(&iso),
+                    radius: shape.half_extents.norm(),
+                    iso,
+                    shape,
+                    stiffness: b.stiffness,
+                }
+            })
+            .collect();
+
+        let links = model.link_names().len();
+        let skin = match skin {
+            None => None,
+            Some(cal) => Some(Self::build_skin(&cal, links)?),
+        };
+        let tof = match tof {
+            None => None,
+            Some(cal) => Some(Self::build_tof(&cal, links, config.tof_subrays)?),
+        };
+
+        let mut skin_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        skin_rng.set_stream(1);
+        let mut tof_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        tof_rng.set_stream(2);
+
+        let ncaps = model.capsules().len();
+        let mut sim = Simulator {
+            kin: Kinematics::new(&model),
+            model,
+            scene,
+            config,
+            steps: 0,
+            time: 0.0,
+            qdot: vec![0.0; dof],
+            q,
+            obstacles,
+            capsules: vec![(Point3::origin(), Point3::origin(), 0.0); ncaps],
+            capsule_depth: vec![0.0; ncaps],
+            skin,
+            tof,
+            skin_rng,
+            tof_rng,
+        };
+        sim.update_geometry();
+        sim.render_due();
+        Ok(sim)
+    }
+
+    fn build_skin(cal: &SkinCalibration, links: usize) -> Result<Skin, SimError> {
+        let n = cal.len();
+        let mut groups: Vec<SkinGroup> = Vec::new();
+        for (id, t) in cal.taxels().iter().enumerate() {
+            if t.link >= links {
+                return Err(SimError::BadLink {
+                    what: format!("skin \"{}\" taxel {id}", cal.name()),
+                    link: t.link,
+                    links,
+                });
+            }
+            match groups.last_mut() {
+                Some(g) if g.link == t.link => g.taxels.end = id + 1,
+                _ => groups.push(SkinGroup {
+                    link: t.link,
+                    taxels: id..id + 1,
+                    center: Point3::origin(),
+                    radius: 0.0,
+                }),
+            }
+        }
+        for g in &mut groups {
+            let ts = &cal.taxels()[g.taxels.clone()];
+            let mean = ts.iter().map(|t| t.position).sum::<Vector3<f64>>() / ts.len() as f64;
+            g.center = Point3::from(mean);
+            g.radius = ts
+                .iter()
+                .map(|t| (t.position - mean).norm())
+                .fold(0.0, f64::max);
+        }
+        let mut neighbour_start = Vec::with_capacity(n + 1);
+        let mut neighbour_ids = Vec::new();
+        neighbour_start.push(0);
+        for id in 0..n {
+            neighbour_ids.extend_from_slice(cal.neighbours(id));
+            neighbour_start.push(neighbour_ids.len());
+        }
+        Ok(Skin {
+            link: cal.taxels().iter().map(|t| t.link).collect(),
+            position: cal
+                .taxels()
+                .iter()
+                .map(|t| Point3::from(t.position))
+                .collect(),
+            groups,
+            neighbour_start,
+            neighbour_ids,
+            baseline: f64::from(cal.baseline()),
+            min_raw: f64::from(cal.min_raw()),
+            max_raw: f64::from(cal.max_raw()),
+            depth: vec![0.0; n],
+            force: vec![0.0; n],
+            spread: vec![0.0; n],
+            raw: vec![cal.baseline(); n],
+            any_force: false,
+            sequence: 0,
+            stamp: 0.0,
+            next_due: 0.0,
+        })
+    }
+
+    fn build_tof(cal: &TofCalibration, links: usize, subrays: usize) -> Result<Tof, SimError> {
+        let mut mounts = Vec::with_capacity(cal.sensors().len());
+        let mut dirs = Vec::new();
+        for (s, sensor) in cal.sensors().iter().enumerate() {
+            if sensor.link >= links {
+                return Err(SimError::BadLink {
+                    what: format!("ToF sensor \"{}\"", sensor.name),
+                    link: sensor.link,
+                    links,
+                });
+            }
+            let zones = sensor.zones;
+            let pitch = sensor.fov_deg.to_radians() / zones as f64;
+            let first = dirs.len();
+            for i in 0..zones {
+                for j in 0..zones {
+                    // Zone centre angles as in the perception's zone geometry:
+                    // θ_k = (k − (zones−1)/2)·fov/zones; sub-rays split the zone evenly.
+                    let ti = (i as f64 - (zones as f64 - 1.0) / 2.0) * pitch;
+                    let tj = (j as f64 - (zones as f64 - 1.0) / 2.0) * pitch;
+                    for a in 0..subrays {
+                        for b in 0..subrays {
+                            let off = |k: usize| (k as f64 + 0.5) / subrays as f64 - 0.5;
+                            let ai = ti + off(a) * pitch;
+                            let aj = tj + off(b) * pitch;
+                            dirs.push(Vector3::new(ai.tan(), aj.tan(), 1.0).normalize());
+                        }
+                    }
+                }
+            }
+            let half = sensor.fov_deg.to_radians() / 2.0;
+            let diag = (2.0f64.sqrt() * half.tan()).atan();
+            mounts.push(TofMount {
+                link: sensor.link,
+                pose: sensor.pose,
+                zones,
+                max_range: sensor.max_range,
+                dirs: first..dirs.len(),
+                cone_cos: diag.cos(),
+                cone_sin: diag.sin(),
+                offset: cal.zone_offset(s),
+            });
+        }
+        let total = cal.total_zones();
+        let targets = Vec::with_capacity(64);
+        Ok(Tof {
+            mounts,
+            dirs,
+            subrays,
+            distance_mm: vec![0; total],
+            status: vec![TOF_STATUS_NO_TARGET; total],
+            targets,
+            sequence: 0,
+            stamp: 0.0,
+            next_due: 0.0,
+        })
+    }
+
+    /// Simulated time, seconds.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Joint positions, radians.
+    pub fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    /// Joint velocities actually applied during the last step, rad/s.
+    pub fn qdot(&self) -> &[f64] {
+        &self.qdot
+    }
+
+    /// The robot model.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// The shared robot model.
+    pub fn model_arc(&self) -> &Arc<RobotModel> {
+        &self.model
+    }
+
+    /// Kinematics at the current `q`.
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kin
+    }
+
+    /// The scene.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// Advances one `dt` with the commanded joint velocity: non-finite entries
+    /// count as 0, each joint is limited to its velocity limit, `q` integrates
+    /// explicitly and is clamped to the position limits (the applied velocity,
+    /// [`Simulator::qdot`], reflects the clamping). Then contacts are updated
+    /// and sensor frames rendered when their period has elapsed. Allocation-free.
+    ///
+    /// # Panics
+    /// If `qdot_cmd.len() != self.model().dof()`.
+    pub fn step(&mut self, qdot_cmd: &[f64]) {
+        assert_eq!(
+            qdot_cmd.len(),
+            self.q.len(),
+            "Simulator::step: command has {} joints, the robot has {}",
+            qdot_cmd.len(),
+            self.q.len()
+        );
+        let dt = self.config.dt;
+        let limits = self.model.limits();
+        for (j, (&cmd, (q, qdot))) in qdot_cmd
+            .iter()
+            .zip(self.q.iter_mut().zip(self.qdot.iter_mut()))
+            .enumerate()
+        {
+            let v = if cmd.is_finite() {
+                cmd.clamp(-limits.qd_max[j], limits.qd_max[j])
+            } else {
+                0.0
+            };
+            let next = (*q + v * dt).clamp(limits.q_min[j], limits.q_max[j]);
+            *qdot = (next - *q) / dt;
+            *q = next;
+        }
+        self.steps += 1;
+        // From the step count, so long runs do not accumulate rounding.
+        self.time = self.steps as f64 * dt;
+        self.update_geometry();
+        self.render_due();
+    }
+
+    /// Frames, capsules, capsule and taxel penetrations at the current `q`.
+    fn update_geometry(&mut self) {
+        self.kin.update(&self.model, &self.q);
+        self.kin.world_capsules(&self.model, &mut self.capsules);
+        for (c, depth) in self.capsules.iter().zip(self.capsule_depth.iter_mut()) {
+            *depth = 0.0;
+            let cap = Capsule::new(c.0, c.1, c.2);
+            let aabb = cap.aabb(&Isometry3::identity());
+            for o in &self.obstacles {
+                if !aabb.intersects(&o.aabb) {
+                    continue;
+                }
+                if let Ok(Some(k)) =
+                    query::contact(&o.iso, &o.shape, &Isometry3::identity(), &cap, 0.0)
+                {
+                    *depth = depth.max(-k.dist);
+                }
+            }
+        }
+        if let Some(skin) = &mut self.skin {
+            skin.any_force = false;
+            let frames = self.kin.frames();
+            for g in &skin.groups {
+                let f = &frames[g.link];
+                let center = f * g.center;
+                let near: bool = self
+                    .obstacles
+                    .iter()
+                    .any(|o| o.aabb.distance_to_local_point(&center, true) <= g.radius);
+                let range = g.taxels.clone();
+                if !near {
+                    skin.depth[range.clone()].fill(0.0);
+                    skin.force[range].fill(0.0);
+                    continue;
+                }
+                for i in range {
+                    let p = f * skin.position[i];
+                    let mut depth: f64 = 0.0;
+                    let mut force = 0.0;
+                    for o in &self.obstacles {
+                        if !o.aabb.contains_local_point(&p) {
+                            continue;
+                        }
+                        let proj = o.shape.project_point(&o.iso, &p, false);
+                        if proj.is_inside {
+                            let d = (proj.point - p).norm();
+                            depth = depth.max(d);
+                            force += o.stiffness * d;
+                        }
+                    }
+                    skin.depth[i] = depth;
+                    skin.force[i] = force;
+                    skin.any_force |= force > 0.0;
+                }
+            }
+        }
+    }
+
+    fn render_due(&mut self) {
+        // Half a step of slack so a period that is a multiple of dt never slips a step.
+        let slack = 0.5 * self.config.dt;
+        if self
+            .skin
+            .as_ref()
+            .is_some_and(|s| self.time + slack >= s.next_due)
+        {
+            self.render_skin();
+        }
+        if self
+            .tof
+            .as_ref()
+            .is_some_and(|t| self.time + slack >= t.next_due)
+        {
+            self.render_tof();
+        }
+    }
+
+    fn render_skin(&mut self) {
+        let Some(skin) = &mut self.skin else { return };
+        if skin.any_force {
+            // A taxel keeps (1 − spread) of its force and shares the rest equally with
+            // its neighbours, so the total is conserved and a contact widens by one ring.
+            let spread = self.config.skin_spread;
+            for i in 0..skin.force.len() {
+                let nb = &skin.neighbour_ids[skin.neighbour_start[i]..skin.neighbour_start[i + 1]];
+                let keep = if nb.is_empty() { 1.0 } else { 1.0 - spread };
+                skin.spread[i] = keep * skin.force[i];
+            }
+            for i in 0..skin.force.len() {
+                let nb = &skin.neighbour_ids[skin.neighbour_start[i]..skin.neighbour_start[i + 1]];
+                if nb.is_empty() || skin.force[i] == 0.0 {
+                    continue;
+                }
+                let share = spread * skin.force[i] / nb.len() as f64;
+                for &j in nb {
+                    skin.spread[j as usize] += share;
+                }
+            }
+        } else {
+            skin.spread.fill(0.0);
+        }
+        let sigma = self.config.tactile_noise_sigma;
+        let gain = self.config.skin_sensitivity;
+        for (raw, &f) in skin.raw.iter_mut().zip(&skin.spread) {
+            let noise: f64 = self.skin_rng.sample(StandardNormal);
+            let v = skin.baseline + gain * f + sigma * noise;
+            *raw = v.round().clamp(skin.min_raw, skin.max_raw) as u16;
+        }
+        skin.stamp = self.time;
+        if self.steps > 0 || skin.sequence > 0 {
+            skin.sequence += 1;
+        }
+        skin.next_due += 1.0 / self.config.skin_rate_hz;
+    }
+
+    fn render_tof(&mut self) {
+        let Some(tof) = &mut self.tof else { return };
+        let frames = self.kin.frames();
+        let sigma = self.config.tof_noise_sigma;
+        let dropout = self.config.tof_dropout;
+        let per_zone = tof.subrays * tof.subrays;
+        for m in &tof.mounts {
+            let pose = frames[m.link] * m.pose;
+            let origin = Point3::from(pose.translation.vector);
+            let axis = pose.rotation * Vector3::z();
+            // Cull targets whose bounding sphere is behind, beyond range or outside the view cone.
+            let visible = |center: &Point3<f64>, radius: f64| {
+                let v = center - origin;
+                let dist = v.norm();
+                if dist <= radius {
+                    return true;
+                }
+                if dist - radius > m.max_range {
+                    return false;
+                }
+                // Angle(v, axis) ≤ cone + asin(radius/dist), compared through cosines.
+                let s = radius / dist;
+                let c = (1.0 - s * s).sqrt();
+                let limit_cos = m.cone_cos * c - m.cone_sin * s;
+                v.dot(&axis) >= dist * limit_cos
+            };
+            tof.targets.clear();
+            for (k, o) in self.obstacles.iter().enumerate() {
+                if visible(&Point3::from(o.iso.translation.vector), o.radius) {
+                    tof.targets.push(Target::Box(k));
+                }
+            }
+            for (k, c) in self.capsules.iter().enumerate() {
+                let mid = nalgebra::center(&c.0, &c.1);
+                if visible(&mid, (c.1 - c.0).norm() / 2.0 + c.2) {
+                    tof.targets.push(Target::Capsule(k));
+                }
+            }
+            for zone in 0..m.zones * m.zones {
+                let mut best = f64::INFINITY;
+                for d in &tof.dirs[m.dirs.start + zone * per_zone..][..per_zone] {
+                    let ray = Ray::new(origin, pose.rotation * d);
+                    // Perpendicular range max_range ⇔ ray length max_range / cos.
+                    let mut t_max = m.max_range / d.z;
+                    for target in &tof.targets {
+                        let hit = match *target {
+                            Target::Box(k) => {
+                                let o = &self.obstacles[k];
+                                o.shape.cast_ray(&o.iso, &ray, t_max, true)
+                            }
+                            Target::Capsule(k) => {
+                                let c = &self.capsules[k];
+                                Capsule::new(c.0, c.1, c.2).cast_ray(
+                                    &Isometry3::identity(),
+                                    &ray,
+                                    t_max,
+                                    true,
+                                )
+                            }
+                        };
+                        if let Some(t) = hit {
+                            t_max = t;
+                            best = best.min(t * d.z);
+                        }
+                    }
+                }
+                let slot = m.offset + zone;
+                // Draw both numbers for every zone so the random stream does not depend on hits.
+                let noise: f64 = self.tof_rng.sample(StandardNormal);
+                let drop = self.tof_rng.random::<f64>() < dropout;
+                if best <= m.max_range {
+                    let mm = ((best + sigma * noise) * 1000.0)
+                        .round()
+                        .clamp(0.0, 65535.0);
+                    tof.distance_mm[slot] = mm as u16;
+                    tof.status[slot] = if drop {
+                        TOF_STATUS_DROPPED
+                    } else {
+                        TOF_STATUS_VALID
+                    };
+                } else {
+                    tof.distance_mm[slot] = 0;
+                    tof.status[slot] = TOF_STATUS_NO_TARGET;
+                }
+            }
+        }
+        tof.stamp = self.time;
+        if self.steps > 0 || tof.sequence > 0 {
+            tof.sequence += 1;
+        }
+        tof.next_due += 1.0 / self.config.tof_rate_hz;
+    }
+
+    /// The latest skin frame (raw counts per taxel, global id order), if the simulator has a skin.
+    pub fn tactile(&self) -> Option<SensorSample<'_, [u16]>> {
+        self.skin.as_ref().map(|s| SensorSample {
+            sequence: s.sequence,
+            stamp: s.stamp,
+            data: &s.raw[..],
+        })
+    }
+
+    /// The latest ToF frame, if the simulator has ToF sensors.
+    pub fn tof(&self) -> Option<TofSample<'_>> {
+        self.tof.as_ref().map(|t| TofSample {
+            sequence: t.sequence,
+            stamp: t.stamp,
+            distance_mm: &t.distance_mm,
+            status: &t.status,
+        })
+    }
+
+    /// Noise-free contact force per taxel at the current step, N (empty without a skin).
+    pub fn taxel_forces(&self) -> &[f64] {
+        self.skin.as_ref().map_or(&[], |s| &s.force)
+    }
+
+    /// World pose (base ← sensor) of ToF sensor `s` at the current step.
+    ///
+    /// # Panics
+    /// If there is no ToF or `s` is out of range.
+    pub fn tof_pose(&self, s: usize) -> Isometry3<f64> {
+        let m = &self
+            .tof
+            .as_ref()
+            .expect("simulator has no ToF sensors")
+            .mounts[s];
+        self.kin.frames()[m.link] * m.pose
+    }
+
+    /// Ground truth at the current step.
+    pub fn ground_truth(&self) -> GroundTruth {
+        let mut gt = GroundTruth {
+            time: self.time,
+            min_ring_distance: f64::INFINITY,
+            ..GroundTruth::default()
+        };
+        let bit = |l: usize| if l < 64 { 1u64 << l } else { 0 };
+        let mut sensed = 0u64;
+        if let Some(skin) = &self.skin {
+            for i in 0..skin.force.len() {
+                if skin.depth[i] > 0.0 {
+                    gt.contact_force += skin.force[i];
+                    gt.max_taxel_penetration = gt.max_taxel_penetration.max(skin.depth[i]);
+                    sensed |= bit(skin.link[i]);
+                }
+            }
+        }
+        let mut touched = 0u64;
+        for (k, &d) in self.capsule_depth.iter().enumerate() {
+            if d > 0.0 {
+                gt.max_capsule_penetration = gt.max_capsule_penetration.max(d);
+                touched |= bit(self.model.capsules()[k].link);
+            }
+        }
+        gt.contact_links = sensed | touched;
+        gt.unsensed_links = touched & !sensed;
+        gt.in_contact = gt.contact_links != 0
+            || gt.max_taxel_penetration > 0.0
+            || gt.max_capsule_penetration > 0.0;
+        if let Some(tof) = &self.tof {
+            for m in &tof.mounts {
+                let p = Point3::from((self.kin.frames()[m.link] * m.pose).translation.vector);
+                for o in &self.obstacles {
+                    gt.min_ring_distance = gt
+                        .min_ring_distance
+                        .min(o.shape.distance_to_point(&o.iso, &p, true));
+                }
+            }
+        }
+        gt
+    }
+}
+
+#[cfg(test)]
+#[path = "sim_tests.rs"]
+mod tests;
