@@ -7,9 +7,11 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
-use parry3d_f64::query::{self, PointQuery, Ray, RayCast};
+use parry3d_f64::query::epa::EPA;
+use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::{Capsule, Cuboid};
 use priostack_engine::perception::{
     SkinCalibration, TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TofCalibration,
@@ -246,6 +248,26 @@ pub struct Simulator {
     tof: Option<Tof>,
     skin_rng: ChaCha8Rng,
     tof_rng: ChaCha8Rng,
+    /// GJK/EPA workspaces kept across steps: parry's `query::contact` builds a
+    /// fresh EPA (heap buffers) per deep-penetration query.
+    simplex: VoronoiSimplex,
+    epa: EPA,
+}
+
+/// Penetration depth (≥ 0) of `cap` (base frame) into box `o`, by GJK and, when the
+/// shapes overlap, EPA in the caller's workspaces (what `query::contact` does inside).
+fn penetration(o: &Obstacle, cap: &Capsule, simplex: &mut VoronoiSimplex, epa: &mut EPA) -> f64 {
+    // Box frame ← base frame.
+    let pos12 = o.iso.inverse();
+    let dir = Unit::try_new(pos12.translation.vector, 1e-12).unwrap_or(Vector3::x_axis());
+    simplex.reset(CSOPoint::from_shapes(&pos12, &o.shape, cap, &dir));
+    match gjk::closest_points(&pos12, &o.shape, cap, 0.0, true, simplex) {
+        GJKResult::ClosestPoints(p1, p2, n) => (-(p2 - p1).dot(&n)).max(0.0),
+        GJKResult::Intersection => epa
+            .closest_points(&pos12, &o.shape, cap, simplex)
+            .map_or(0.0, |(p1, p2, n)| (-(p2 - p1).dot(&n)).max(0.0)),
+        _ => 0.0,
+    }
 }
 
 fn box_iso(center: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
@@ -394,10 +416,36 @@ impl Simulator {
             tof,
             skin_rng,
             tof_rng,
+            simplex: VoronoiSimplex::new(),
+            epa: EPA::new(),
         };
+        sim.warm_up_epa();
         sim.update_geometry();
         sim.render_due();
         Ok(sim)
+    }
+
+    /// Grows the EPA buffers once, on deep overlaps in several directions, so the
+    /// contacts met while stepping reuse them instead of allocating.
+    fn warm_up_epa(&mut self) {
+        let o = Obstacle {
+            iso: Isometry3::identity(),
+            shape: Cuboid::new(Vector3::new(0.1, 0.2, 0.3)),
+            aabb: Aabb::new_invalid(),
+            radius: 0.0,
+            stiffness: 0.0,
+        };
+        for k in 0..32 {
+            let a = k as f64 * 0.7;
+            let u = Vector3::new(a.cos() * (0.3 * a).sin(), a.sin(), (0.3 * a).cos()).normalize();
+            let c = Point3::new(
+                0.02 * a.sin(),
+                0.03 * (1.3 * a).cos(),
+                0.05 * (0.7 * a).sin(),
+            );
+            let cap = Capsule::new(c - u * 0.1, c + u * 0.1, 0.02 + 0.002 * k as f64);
+            penetration(&o, &cap, &mut self.simplex, &mut self.epa);
+        }
     }
 
     fn build_skin(cal: &SkinCalibration, links: usize) -> Result<Skin, SimError> {
@@ -610,11 +658,7 @@ impl Simulator {
                 if !aabb.intersects(&o.aabb) {
                     continue;
                 }
-                if let Ok(Some(k)) =
-                    query::contact(&o.iso, &o.shape, &Isometry3::identity(), &cap, 0.0)
-                {
-                    *depth = depth.max(-k.dist);
-                }
+                *depth = depth.max(penetration(o, &cap, &mut self.simplex, &mut self.epa));
             }
         }
         if let Some(skin) = &mut self.skin {
