@@ -12,7 +12,7 @@ use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
 use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
-use parry3d_f64::shape::{Capsule, Cuboid};
+use parry3d_f64::shape::{Ball, Capsule, Cuboid};
 use priostack_engine::perception::{
     SkinCalibration, TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TofCalibration,
 };
@@ -135,7 +135,9 @@ pub struct TofSample<'a> {
     pub status: &'a [u8],
 }
 
-/// What really happened at the current step (not visible to the controller).
+/// What really happened (not visible to the controller). Capsule values are those
+/// of the current step; taxel values those of the latest skin frame (taxel depths
+/// are evaluated when a skin frame is rendered).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GroundTruth {
     /// Simulated time, seconds.
@@ -252,6 +254,48 @@ pub struct Simulator {
     /// fresh EPA (heap buffers) per deep-penetration query.
     simplex: VoronoiSimplex,
     epa: EPA,
+}
+
+/// First hit (ray parameter, solid) of `ray` on the capsule `a`–`b` of radius `r`, within
+/// `t_max`; `None` on a miss. Same result as parry's `Capsule::cast_ray`, which solves
+/// it by GJK (≈ 1 µs, too slow for 2048 rays per ToF frame): a capsule is its two end
+/// balls plus the side of the cylinder between them, and a ray meets that infinite
+/// cylinder where its projection on the plane normal to the axis meets the radius-r
+/// circle, so three analytic parry ball casts give the exact answer.
+pub(crate) fn cast_capsule(
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    r: f64,
+    ray: &Ray,
+    t_max: f64,
+) -> Option<f64> {
+    let ball = Ball::new(r);
+    let ab = b - a;
+    let len = ab.norm();
+    let mut best: Option<f64> = None;
+    let mut take = |t: Option<f64>| {
+        if let Some(t) = t {
+            best = Some(best.map_or(t, |b: f64| b.min(t)));
+        }
+    };
+    if len > 1e-12 {
+        let u = ab / len;
+        let rel = ray.origin - a;
+        let o_perp = rel - u * rel.dot(&u);
+        let d_perp = ray.dir - u * ray.dir.dot(&u);
+        let side = if d_perp.norm_squared() > 1e-24 {
+            ball.cast_local_ray(&Ray::new(Point3::from(o_perp), d_perp), t_max, true)
+        } else if o_perp.norm() <= r {
+            Some(0.0)
+        } else {
+            None
+        };
+        // Only the part of the cylinder between the end balls belongs to the capsule.
+        take(side.filter(|&t| (0.0..=len).contains(&(rel + ray.dir * t).dot(&u))));
+    }
+    take(ball.cast_ray(&Isometry3::translation(a.x, a.y, a.z), ray, t_max, true));
+    take(ball.cast_ray(&Isometry3::translation(b.x, b.y, b.z), ray, t_max, true));
+    best
 }
 
 /// Penetration depth (≥ 0) of `cap` (base frame) into box `o`, by GJK and, when the
@@ -646,7 +690,7 @@ impl Simulator {
         self.render_due();
     }
 
-    /// Frames, capsules, capsule and taxel penetrations at the current `q`.
+    /// Frames, capsules and capsule penetrations at the current `q`.
     fn update_geometry(&mut self) {
         self.kin.update(&self.model, &self.q);
         self.kin.world_capsules(&self.model, &mut self.capsules);
@@ -661,6 +705,11 @@ impl Simulator {
                 *depth = depth.max(penetration(o, &cap, &mut self.simplex, &mut self.epa));
             }
         }
+    }
+
+    /// Taxel depths and forces at the current `q`. Run at skin frame times only: a
+    /// skin in contact costs tens of µs, and the skin reports at 20 Hz anyway.
+    fn update_taxels(&mut self) {
         if let Some(skin) = &mut self.skin {
             skin.any_force = false;
             let frames = self.kin.frames();
@@ -720,6 +769,7 @@ impl Simulator {
     }
 
     fn render_skin(&mut self) {
+        self.update_taxels();
         let Some(skin) = &mut self.skin else { return };
         if skin.any_force {
             // A taxel keeps (1 − spread) of its force and shares the rest equally with
@@ -809,12 +859,15 @@ impl Simulator {
                             }
                             Target::Capsule(k) => {
                                 let c = &self.capsules[k];
-                                Capsule::new(c.0, c.1, c.2).cast_ray(
-                                    &Isometry3::identity(),
-                                    &ray,
-                                    t_max,
-                                    true,
-                                )
+                                // Reject on the bounding ball first: one cast instead of three.
+                                let mid = nalgebra::center(&c.0, &c.1);
+                                let bound = Ball::new((c.1 - c.0).norm() / 2.0 + c.2);
+                                let iso = Isometry3::translation(mid.x, mid.y, mid.z);
+                                if bound.intersects_ray(&iso, &ray, t_max) {
+                                    cast_capsule(&c.0, &c.1, c.2, &ray, t_max)
+                                } else {
+                                    None
+                                }
                             }
                         };
                         if let Some(t) = hit {

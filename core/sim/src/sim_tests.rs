@@ -502,3 +502,61 @@ fn committed_scene_loads_and_fits_the_robot() {
         );
     }
 }
+
+#[test]
+fn analytic_capsule_ray_cast_matches_parry() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut hits = 0;
+    for _ in 0..6000 {
+        let mut p = || {
+            Point3::new(
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+            )
+        };
+        let (a, b, o, target) = (p(), p(), p(), p());
+        let r = 0.02 + 0.1 * (a.x + 0.3);
+        // Some degenerate capsules (balls) and rays parallel to the axis.
+        let b = if a.y > 0.25 { a } else { b };
+        let dir = if a.z > 0.25 { b - a } else { target - o };
+        if dir.norm() < 1e-6 {
+            continue;
+        }
+        let ray = Ray::new(o, dir.normalize());
+        let t_max = 0.5;
+        let reference = Capsule::new(a, b, r).cast_ray(&Isometry3::identity(), &ray, t_max, true);
+        let ours = cast_capsule(&a, &b, r, &ray, t_max);
+        match (reference, ours) {
+            (Some(x), Some(y)) => {
+                hits += 1;
+                // parry's GJK stops at its tolerance; ours lies on the surface exactly.
+                assert!(
+                    (x - y).abs() < 1e-5,
+                    "{a} {b} {r} {ray:?}: parry {x}, ours {y}"
+                );
+                let on = Capsule::new(a, b, r).project_point(
+                    &Isometry3::identity(),
+                    &ray.point_at(y),
+                    false,
+                );
+                if y > 0.0 {
+                    assert!((on.point - ray.point_at(y)).norm() < 1e-9);
+                }
+            }
+            (None, None) => {}
+            // Grazing rays may differ by the GJK tolerance: accept only near-tangent cases.
+            (x, y) => {
+                let t = x.or(y).unwrap();
+                let hit = ray.point_at(t);
+                let gap =
+                    Capsule::new(a, b, r).distance_to_point(&Isometry3::identity(), &hit, false);
+                assert!(
+                    gap < 1e-6 || t > t_max - 1e-6,
+                    "{a} {b} {r} {ray:?}: parry {x:?}, ours {y:?}"
+                );
+            }
+        }
+    }
+    assert!(hits > 300, "{hits}");
+}
