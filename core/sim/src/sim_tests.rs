@@ -560,3 +560,60 @@ fn analytic_capsule_ray_cast_matches_parry() {
     }
     assert!(hits > 300, "{hits}");
 }
+
+#[test]
+fn pressing_the_hand_raises_hand_taxels_only() {
+    let cal = skin_cal(&model());
+    let hand = cal.patches()[1].taxels.clone();
+    assert_eq!(cal.patches()[1].link_name, "panda_hand");
+    let id = hand.start + 100;
+    let (p, n) = taxel_world(id);
+    let c = p + n * (0.03 - 0.002);
+    let b = SceneBox {
+        name: "b".into(),
+        center: [c.x, c.y, c.z],
+        half_extents: [0.03; 3],
+        rpy: [0.0; 3],
+        stiffness: 1000.0,
+    };
+    let s = sim(vec![b], quiet());
+    let raw = s.tactile().unwrap().data;
+    assert!(raw[id] > 10000 + 1000, "{}", raw[id]);
+    for f in cal.patches()[0].taxels.clone() {
+        assert_eq!(raw[f], 10000, "forearm taxel {f}");
+    }
+    let gt = s.ground_truth();
+    assert!(gt.link_in_contact(s.model().link_index("panda_hand").unwrap()));
+}
+
+#[test]
+fn scene_start_poses_are_near_right_left_and_between_the_columns() {
+    let sc = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
+    let m = model();
+    let column = |name: &str| {
+        let b = sc.boxes.iter().find(|b| b.name == name).unwrap();
+        (box_iso(b.center, b.rpy), Cuboid::new(Vector3::from(b.half_extents)))
+    };
+    let (right, left) = (column("right_column"), column("left_column"));
+    let ring_distance = |s: &Simulator, c: &(Isometry3<f64>, Cuboid)| {
+        (0..8)
+            .map(|k| {
+                let p = Point3::from(s.tof_pose(k).translation.vector);
+                c.1.distance_to_point(&c.0, &p, true)
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut d = vec![];
+    for name in ["right", "left", "middle"] {
+        let k = sc.start_index(name).unwrap();
+        let s = Simulator::new(m.clone(), sc.clone(), None, Some(tof_cal(&m)), k, quiet()).unwrap();
+        d.push((ring_distance(&s, &right), ring_distance(&s, &left)));
+    }
+    assert!(d[0].0 < d[0].1 - 0.02, "right start: {:?}", d[0]);
+    assert!(d[1].1 < d[1].0 - 0.02, "left start: {:?}", d[1]);
+    assert!((d[2].0 - d[2].1).abs() < 0.01, "middle start: {:?}", d[2]);
+    // The paper's start sees an obstacle ≈ 0.2 m from the elbow: inside d̄ = 0.3 m.
+    for (r, l) in &d {
+        assert!(r.min(*l) < 0.3 && r.min(*l) > 0.05, "{d:?}");
+    }
+}
