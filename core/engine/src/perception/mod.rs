@@ -7,7 +7,7 @@
 //! - [`tof`]: ToF zone frame → [`PsObstacle`]s (paper Section II-B, eq. 1),
 //!   plus the zone geometry ([`zone_point`], [`zone_direction`]) the simulator
 //!   must use too.
-//! - [`dbscan`]: grid-accelerated DBSCAN (paper ref. [26]).
+//! - [`dbscan`]: grid-accelerated DBSCAN (paper ref. \[26\]).
 //!
 //! Link frames come in as `&[Isometry3<f64>]` (base ← link, indexed by link
 //! index) and link names are resolved at load time by a caller closure, so this
@@ -92,8 +92,8 @@ pub use calibration::{
     CalibrationError, Location, SkinCalibration, SkinPatch, Taxel, TofCalibration, TofSensor,
 };
 pub use dbscan::Dbscan;
-
-
+pub use skin::{ContactExtractor, SkinParams};
+pub use tof::{ObstacleExtractor, TofParams, zone_direction, zone_point};
 
 /// VL53L5CX target status: range valid.
 pub const TOF_STATUS_VALID: u8 = 5;
