@@ -13,6 +13,7 @@ use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+use priostack_engine::perception::tof::zone_angle;
 use priostack_engine::perception::{
     SkinCalibration, TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TofCalibration,
 };
@@ -569,10 +570,9 @@ impl Simulator {
             let first = dirs.len();
             for i in 0..zones {
                 for j in 0..zones {
-                    // Zone centre angles as in the perception's zone geometry:
-                    // θ_k = (k − (zones−1)/2)·fov/zones; sub-rays split the zone evenly.
-                    let ti = (i as f64 - (zones as f64 - 1.0) / 2.0) * pitch;
-                    let tj = (j as f64 - (zones as f64 - 1.0) / 2.0) * pitch;
+                    // Zone centres as the perception reads them; sub-rays split the zone evenly.
+                    let ti = zone_angle(zones, sensor.fov_deg, i);
+                    let tj = zone_angle(zones, sensor.fov_deg, j);
                     for a in 0..subrays {
                         for b in 0..subrays {
                             let off = |k: usize| (k as f64 + 0.5) / subrays as f64 - 0.5;

@@ -592,7 +592,10 @@ fn scene_start_poses_are_near_right_left_and_between_the_columns() {
     let m = model();
     let column = |name: &str| {
         let b = sc.boxes.iter().find(|b| b.name == name).unwrap();
-        (box_iso(b.center, b.rpy), Cuboid::new(Vector3::from(b.half_extents)))
+        (
+            box_iso(b.center, b.rpy),
+            Cuboid::new(Vector3::from(b.half_extents)),
+        )
     };
     let (right, left) = (column("right_column"), column("left_column"));
     let ring_distance = |s: &Simulator, c: &(Isometry3<f64>, Cuboid)| {
@@ -615,5 +618,20 @@ fn scene_start_poses_are_near_right_left_and_between_the_columns() {
     // The paper's start sees an obstacle ≈ 0.2 m from the elbow: inside d̄ = 0.3 m.
     for (r, l) in &d {
         assert!(r.min(*l) < 0.3 && r.min(*l) > 0.05, "{d:?}");
+    }
+}
+
+#[test]
+fn one_subray_per_zone_is_the_perception_zone_direction() {
+    let m = model();
+    let cal = tof_cal(&m);
+    let t = Simulator::build_tof(&cal, m.link_names().len(), 1).unwrap();
+    let s = &cal.sensors()[0];
+    for i in 0..s.zones {
+        for j in 0..s.zones {
+            let d = t.dirs[t.mounts[0].dirs.start + zone(s.zones, i, j)];
+            let z = priostack_engine::perception::tof::zone_direction(s.zones, s.fov_deg, i, j);
+            assert!((d - z).norm() < 1e-12, "({i},{j})");
+        }
     }
 }
