@@ -6,12 +6,15 @@
 //! - [`layout`]: generators of the committed skin and ToF ring description files.
 //! - [`sim`]: the [`Simulator`] itself, stepped in lockstep by the caller.
 //!
-//! Sensor models: a taxel inside a box at depth δ feels `stiffness·δ` newtons
-//! (per taxel); a share of it spreads to its neighbours; raw = baseline +
+//! Sensor models: a taxel inside a box at depth δ feels `k·δ·(1 + δ/δ_s)` newtons
+//! (`k` the box's stiffness, `δ_s` [`SimConfig::skin_stiffening`]); a share of it
+//! spreads to its neighbours; raw = baseline +
 //! sensitivity·force + Gaussian noise, clamped to the calibration's range. A
 //! ToF zone casts `n×n` sub-rays against the boxes and the robot's own capsules
 //! and reports the nearest perpendicular distance plus Gaussian noise.
-//! Randomness comes from ChaCha8 streams seeded by [`SimConfig::seed`].
+//! Randomness comes from ChaCha8 streams seeded by [`SimConfig::seed`]: the
+//! same seed gives bit-identical frames. The robot is kinematic: obstacles never
+//! push it; they only deform (penetration stands for compliance).
 
 pub mod layout;
 pub mod scene;

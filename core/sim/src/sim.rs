@@ -48,6 +48,10 @@ pub struct SimConfig {
     pub tactile_noise_sigma: f64,
     /// Raw counts per newton of taxel force.
     pub skin_sensitivity: f64,
+    /// Depth at which the skin's contact force has doubled over the linear law, metres:
+    /// a taxel `δ` deep in a box of stiffness `k` feels `k·δ·(1 + δ/skin_stiffening)`
+    /// (soft skin over a rigid link stiffens as it is compressed).
+    pub skin_stiffening: f64,
     /// Share of a taxel's force that it passes on to its neighbours (spatial blur), in [0, 1).
     pub skin_spread: f64,
     /// Skin frame rate, Hz.
@@ -64,10 +68,11 @@ impl Default for SimConfig {
             tof_subrays: 2,
             tof_rate_hz: 15.0,
             tactile_noise_sigma: 20.0,
-            // With the default box stiffness (1000 N/m) a taxel 1 mm deep feels 1 N:
-            // 1000 counts; a light 1–2 mm brush over a few taxels sums to a few thousand,
-            // a 25 mm push saturates a taxel (25000 counts above baseline).
-            skin_sensitivity: 1000.0,
+            // With the default box stiffness (1000 N/m) a taxel 1 mm deep reads 300
+            // counts, 2 mm 700, 10 mm 7500 and 20 mm 25000 (saturation): a light
+            // 1–2 mm brush over a 2 cm face sums to a few thousand counts.
+            skin_sensitivity: 250.0,
+            skin_stiffening: 0.005,
             skin_spread: 0.3,
             skin_rate_hz: 20.0,
         }
@@ -143,7 +148,7 @@ pub struct TofSample<'a> {
 pub struct GroundTruth {
     /// Simulated time, seconds.
     pub time: f64,
-    /// Sum of the taxel contact forces (stiffness × depth), N: what the skin feels, noise-free.
+    /// Sum of the taxel contact forces, N: what the skin feels, noise-free.
     pub contact_force: f64,
     /// Deepest taxel penetration into a box, metres.
     pub max_taxel_penetration: f64,
@@ -361,6 +366,7 @@ impl Simulator {
         non_negative("tof_noise_sigma", config.tof_noise_sigma)?;
         non_negative("tactile_noise_sigma", config.tactile_noise_sigma)?;
         non_negative("skin_sensitivity", config.skin_sensitivity)?;
+        positive("skin_stiffening", config.skin_stiffening)?;
         if !(0.0..1.0).contains(&config.skin_spread) {
             return Err(SimError::Config(format!(
                 "skin_spread must be in [0, 1), got {}",
@@ -730,6 +736,7 @@ impl Simulator {
                     let p = f * skin.position[i];
                     let mut depth: f64 = 0.0;
                     let mut force = 0.0;
+                    let stiffening = self.config.skin_stiffening;
                     for o in &self.obstacles {
                         if !o.aabb.contains_local_point(&p) {
                             continue;
@@ -738,7 +745,7 @@ impl Simulator {
                         if proj.is_inside {
                             let d = (proj.point - p).norm();
                             depth = depth.max(d);
-                            force += o.stiffness * d;
+                            force += o.stiffness * d * (1.0 + d / stiffening);
                         }
                     }
                     skin.depth[i] = depth;

@@ -339,8 +339,9 @@ fn pressing_the_forearm_into_a_box_raises_nearby_taxels() {
         let s = sim(vec![b], quiet());
         let raw = s.tactile().unwrap().data;
         let r = resultant(raw, cal.baseline());
-        // The pressed taxel is the strongest: (1 − spread)·1000 counts/N · 1000 N/m · depth.
-        let expected = 0.7 * 1000.0 * 1000.0 * depth;
+        // The pressed taxel keeps (1 − spread) of its force 1000 N/m·δ·(1 + δ/5 mm) at
+        // 250 counts/N, plus shares from its neighbours.
+        let expected = 0.7 * 250.0 * 1000.0 * depth * (1.0 + depth / 0.005);
         let own = f64::from(raw[id]) - 10000.0;
         assert!(
             own >= expected - 1.0,
@@ -369,9 +370,8 @@ fn pressing_the_forearm_into_a_box_raises_nearby_taxels() {
             "{gt:?}"
         );
         // Total force conservation: the spread moves force, the resultant keeps it.
-        assert!((r - 1000.0 * gt.contact_force).abs() < raw.len() as f64 * 0.5 + 1.0);
+        assert!((r - 250.0 * gt.contact_force).abs() < raw.len() as f64 * 0.5 + 1.0);
     }
-    // 1–2 mm brush gives a few thousand counts; deeper pushes grow superlinearly (more taxels).
     assert!(last > 10_000.0, "6 mm push resultant {last}");
 }
 
