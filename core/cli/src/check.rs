@@ -39,10 +39,17 @@ pub fn run(args: &CheckArgs) -> Result<()> {
         );
     }
     println!("priority  task            plugin             version   inputs");
-    for (i, ((name, (plugin, version)), task)) in
-        runtime.task_names().zip(runtime.task_plugins()).zip(&stack.tasks).enumerate()
+    for (i, ((name, (plugin, version)), task)) in runtime
+        .task_names()
+        .zip(runtime.task_plugins())
+        .zip(&stack.tasks)
+        .enumerate()
     {
-        println!("{:<9} {name:<15} {plugin:<18} {version:<9} {}", i + 1, task.uses.join(","));
+        println!(
+            "{:<9} {name:<15} {plugin:<18} {version:<9} {}",
+            i + 1,
+            task.uses.join(",")
+        );
     }
     Ok(())
 }

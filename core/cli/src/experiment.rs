@@ -15,7 +15,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 #[derive(clap::Args, Debug)]
 pub struct ExperimentArgs {
     /// Stacks to compare, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "configs/stacks/proxy_tact.toml,configs/stacks/tact.toml")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "configs/stacks/proxy_tact.toml,configs/stacks/tact.toml"
+    )]
     pub stacks: Vec<PathBuf>,
     /// Scene file.
     #[arg(long, default_value = "configs/scenes/pick_place.toml")]
@@ -43,7 +47,11 @@ pub struct ExperimentArgs {
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
     (m, var.sqrt())
 }
 
@@ -70,20 +78,33 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             }
         }
     }
-    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
     let bar = ProgressBar::new(specs.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs {msg}").expect("valid template"));
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs {msg}")
+            .expect("valid template"),
+    );
     let started = std::time::Instant::now();
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<RunResult, String>>>> = Mutex::new(vec![None; specs.len()].into_iter().map(|_: Option<()>| None).collect());
+    let results: Mutex<Vec<Option<Result<RunResult, String>>>> = Mutex::new(
+        vec![None; specs.len()]
+            .into_iter()
+            .map(|_: Option<()>| None)
+            .collect(),
+    );
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(specs.len()) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(spec) = specs.get(i) else { break };
-                let r = experiment::run(spec, |_| {}).map_err(|e| format!("{e}"));
-                bar.inc(1);
-                results.lock().expect("no poisoned lock")[i] = Some(r);
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(spec) = specs.get(i) else { break };
+                    let r = experiment::run(spec, |_| {}).map_err(|e| format!("{e}"));
+                    bar.inc(1);
+                    results.lock().expect("no poisoned lock")[i] = Some(r);
+                }
             });
         }
     });
@@ -96,14 +117,19 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         .collect::<Result<_, _>>()
         .map_err(anyhow::Error::msg)?;
 
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let mut table = String::new();
     table.push_str("| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success |\n");
     table.push_str("|---|---|---|---|---|---|\n");
-    let mut csv = String::from("start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs\n");
+    let mut csv =
+        String::from("start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs\n");
     for &start in &args.starts {
         for stack in &args.stacks {
-            let runs: Vec<&RunResult> = results.iter().filter(|r| r.spec.start == start - 1 && &r.spec.stack == stack).collect();
+            let runs: Vec<&RunResult> = results
+                .iter()
+                .filter(|r| r.spec.start == start - 1 && &r.spec.stack == stack)
+                .collect();
             let pick = |f: fn(&RunResult) -> f64| runs.iter().map(|r| f(r)).collect::<Vec<_>>();
             let (t, ts) = mean_std(&pick(|r| r.t));
             let (tc, tcs) = mean_std(&pick(|r| r.t_c));
@@ -114,14 +140,20 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 "| {start} | {name} | {t:.2} ± {ts:.2} | {tc:.2} ± {tcs:.2} | {e:.4} ± {es:.4} | {ok}/{} |\n",
                 runs.len()
             ));
-            csv.push_str(&format!("{start},{name},{t:.3},{ts:.3},{tc:.3},{tcs:.3},{e:.5},{es:.5},{ok},{}\n", runs.len()));
+            csv.push_str(&format!(
+                "{start},{name},{t:.3},{ts:.3},{tc:.3},{tcs:.3},{e:.5},{es:.5},{ok},{}\n",
+                runs.len()
+            ));
         }
     }
     println!("\n{table}");
     std::fs::write(args.out.join("table.md"), &table)?;
     std::fs::write(args.out.join("table.csv"), &csv)?;
     let mut runs_csv = std::io::BufWriter::new(std::fs::File::create(args.out.join("runs.csv"))?);
-    writeln!(runs_csv, "stack,start,rep,seed,t,t_c,mean_e,success,waypoints,max_dqdot,max_penetration,failure")?;
+    writeln!(
+        runs_csv,
+        "stack,start,rep,seed,t,t_c,mean_e,success,waypoints,max_dqdot,max_penetration,failure"
+    )?;
     for r in &results {
         writeln!(
             runs_csv,
@@ -156,8 +188,11 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 })
             })
             .collect();
-        std::fs::write(path, serde_json::to_string_pretty(&json!({ "runs": runs }))?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&json!({ "runs": runs }))?,
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
     }
     let failed: Vec<_> = results.iter().filter(|r| !r.success).collect();
     for r in &failed {
@@ -169,6 +204,11 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             r.failure.as_deref().unwrap_or("?")
         );
     }
-    println!("{} runs in {:.1} s; results in {}", results.len(), started.elapsed().as_secs_f64(), args.out.display());
+    println!(
+        "{} runs in {:.1} s; results in {}",
+        results.len(),
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
     Ok(())
 }

@@ -4,7 +4,11 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod check;
+mod experiment;
+mod plot;
 mod robot;
+mod sim;
 
 /// priostack: strict-priority task control with tactile and proximity sensing.
 #[derive(Parser, Debug)]
@@ -16,8 +20,14 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Validate a stack file and load every plugin, without moving anything.
+    Check(check::CheckArgs),
     /// Print frames and a point Jacobian of a URDF chain as JSON.
     Robot(robot::RobotArgs),
+    /// Run a stack in lockstep with the built-in simulator and draw Fig. 6.
+    Sim(sim::SimArgs),
+    /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
+    Experiment(experiment::ExperimentArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +44,9 @@ fn main() -> std::process::ExitCode {
 
 fn dispatch(command: &Command) -> Result<()> {
     match command {
+        Command::Check(args) => check::run(args),
         Command::Robot(args) => robot::run(args),
+        Command::Sim(args) => sim::run(args),
+        Command::Experiment(args) => experiment::run(args),
     }
 }

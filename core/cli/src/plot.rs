@@ -42,21 +42,30 @@ pub fn write_run(result: &RunResult, d_bar: Option<f64>, dir: &Path, stem: &str)
     let png = dir.join(format!("{stem}.png"));
     {
         let root = BitMapBackend::new(&png, (1200, 900)).into_drawing_area();
-        draw(&root, &result.records, d_bar, &title).with_context(|| format!("drawing {}", png.display()))?;
-        root.present().with_context(|| format!("writing {}", png.display()))?;
+        draw(&root, &result.records, d_bar, &title)
+            .with_context(|| format!("drawing {}", png.display()))?;
+        root.present()
+            .with_context(|| format!("writing {}", png.display()))?;
     }
     let svg = dir.join(format!("{stem}.svg"));
     {
         let root = SVGBackend::new(&svg, (1200, 900)).into_drawing_area();
-        draw(&root, &result.records, d_bar, &title).with_context(|| format!("drawing {}", svg.display()))?;
-        root.present().with_context(|| format!("writing {}", svg.display()))?;
+        draw(&root, &result.records, d_bar, &title)
+            .with_context(|| format!("drawing {}", svg.display()))?;
+        root.present()
+            .with_context(|| format!("writing {}", svg.display()))?;
     }
     write_csv(&result.records, &dir.join(format!("{stem}.csv")))
 }
 
 fn write_csv(records: &[Record], path: &Path) -> Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?);
-    writeln!(f, "t,e,contact_intensity,contacts,obstacle_distance,ring_distance_truth,contact_active,avoid_active,waypoint")?;
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    writeln!(
+        f,
+        "t,e,contact_intensity,contacts,obstacle_distance,ring_distance_truth,contact_active,avoid_active,waypoint"
+    )?;
     for r in records {
         writeln!(
             f,
@@ -65,7 +74,11 @@ fn write_csv(records: &[Record], path: &Path) -> Result<()> {
             r.e,
             r.contact_intensity,
             r.contacts,
-            if r.obstacle_distance.is_finite() { format!("{:.4}", r.obstacle_distance) } else { String::new() },
+            if r.obstacle_distance.is_finite() {
+                format!("{:.4}", r.obstacle_distance)
+            } else {
+                String::new()
+            },
             r.ring_distance,
             u8::from(r.contact_active),
             u8::from(r.avoid_active),
@@ -96,24 +109,43 @@ fn spans(records: &[Record], pred: impl Fn(&Record) -> bool) -> Vec<(f64, f64)> 
     out
 }
 
-type Panel<'a, DB> = ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+type Panel<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
 
-fn shade<DB: DrawingBackend>(chart: &mut Panel<'_, DB>, records: &[Record], y_max: f64) -> Result<()>
+fn shade<DB: DrawingBackend>(
+    chart: &mut Panel<'_, DB>,
+    records: &[Record],
+    y_max: f64,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     let yellow = RGBColor(255, 215, 0).mix(0.35);
     let red = RGBColor(230, 60, 60).mix(0.25);
     for (a, b) in spans(records, |r| r.avoid_active) {
-        chart.draw_series(std::iter::once(Rectangle::new([(a, 0.0), (b, y_max)], red.filled())))?;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(a, 0.0), (b, y_max)],
+            red.filled(),
+        )))?;
     }
     for (a, b) in spans(records, |r| r.contact_active) {
-        chart.draw_series(std::iter::once(Rectangle::new([(a, 0.0), (b, y_max)], yellow.filled())))?;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(a, 0.0), (b, y_max)],
+            yellow.filled(),
+        )))?;
     }
     Ok(())
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, records: &[Record], d_bar: Option<f64>, title: &str) -> Result<()>
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    records: &[Record],
+    d_bar: Option<f64>,
+    title: &str,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -128,27 +160,55 @@ where
         .x_label_area_size(30)
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..t_max, 0.0..e_max)?;
-    c.configure_mesh().y_desc("‖e‖ [m]").x_desc("t [s]").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh()
+        .y_desc("‖e‖ [m]")
+        .x_desc("t [s]")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     shade(&mut c, records, e_max)?;
-    c.draw_series(LineSeries::new(records.iter().map(|r| (r.t, r.e)), BLUE.stroke_width(2)))?;
-    c.draw_series(records.iter().filter(|r| r.waypoint).map(|r| Circle::new((r.t, r.e), 6, BLACK.stroke_width(2))))?;
+    c.draw_series(LineSeries::new(
+        records.iter().map(|r| (r.t, r.e)),
+        BLUE.stroke_width(2),
+    ))?;
+    c.draw_series(
+        records
+            .iter()
+            .filter(|r| r.waypoint)
+            .map(|r| Circle::new((r.t, r.e), 6, BLACK.stroke_width(2))),
+    )?;
 
-    let f_max = records.iter().map(|r| r.contact_intensity).fold(0.0, f64::max).max(100.0) * 1.1;
+    let f_max = records
+        .iter()
+        .map(|r| r.contact_intensity)
+        .fold(0.0, f64::max)
+        .max(100.0)
+        * 1.1;
     let mut c = ChartBuilder::on(&panels[1])
         .margin(10)
         .x_label_area_size(30)
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..t_max, 0.0..f_max)?;
-    c.configure_mesh().y_desc("contact intensity [raw]").x_desc("t [s]").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh()
+        .y_desc("contact intensity [raw]")
+        .x_desc("t [s]")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     shade(&mut c, records, f_max)?;
-    c.draw_series(LineSeries::new(records.iter().map(|r| (r.t, r.contact_intensity)), RGBColor(200, 120, 0).stroke_width(2)))?;
+    c.draw_series(LineSeries::new(
+        records.iter().map(|r| (r.t, r.contact_intensity)),
+        RGBColor(200, 120, 0).stroke_width(2),
+    ))?;
 
     let mut c = ChartBuilder::on(&panels[2])
         .margin(10)
         .x_label_area_size(40)
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..t_max, 0.0..MAX_DISTANCE_SHOWN)?;
-    c.configure_mesh().y_desc("closest obstacle [m]").x_desc("t [s]").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh()
+        .y_desc("closest obstacle [m]")
+        .x_desc("t [s]")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     shade(&mut c, records, MAX_DISTANCE_SHOWN)?;
     // Perceived distance: gaps where nothing is in view (as in the paper).
     let mut segment: Vec<(f64, f64)> = Vec::new();
@@ -171,11 +231,19 @@ where
     }
     // Ground truth for reference, thin grey.
     c.draw_series(LineSeries::new(
-        records.iter().filter(|r| r.ring_distance <= MAX_DISTANCE_SHOWN).map(|r| (r.t, r.ring_distance)),
+        records
+            .iter()
+            .filter(|r| r.ring_distance <= MAX_DISTANCE_SHOWN)
+            .map(|r| (r.t, r.ring_distance)),
         RGBColor(150, 150, 150).stroke_width(1),
     ))?;
     if let Some(d) = d_bar {
-        c.draw_series(DashedLineSeries::new([(0.0, d), (t_max, d)], 10, 6, RED.stroke_width(2)))?;
+        c.draw_series(DashedLineSeries::new(
+            [(0.0, d), (t_max, d)],
+            10,
+            6,
+            RED.stroke_width(2),
+        ))?;
     }
     Ok(())
 }

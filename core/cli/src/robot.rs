@@ -49,13 +49,18 @@ pub fn describe(args: &RobotArgs) -> Result<Value> {
     kin.update(&model, &args.q);
     let link = match &args.link {
         None => model.tip(),
-        Some(name) => model
-            .link_index(name)
-            .with_context(|| format!("--link {name}: not in the chain (links: {})", model.link_names().join(", ")))?,
+        Some(name) => model.link_index(name).with_context(|| {
+            format!(
+                "--link {name}: not in the chain (links: {})",
+                model.link_names().join(", ")
+            )
+        })?,
     };
     let local = match &args.point {
         None => Vector3::zeros(),
-        Some(p) if p.len() == 3 && p.iter().all(|v| v.is_finite()) => Vector3::new(p[0], p[1], p[2]),
+        Some(p) if p.len() == 3 && p.iter().all(|v| v.is_finite()) => {
+            Vector3::new(p[0], p[1], p[2])
+        }
         Some(p) => bail!("--point needs three finite numbers x,y,z, got {p:?}"),
     };
     let point = kin.frame(link) * nalgebra::Point3::from(local);

@@ -63,8 +63,14 @@ pub fn run(args: &SimArgs) -> Result<()> {
     if let Some(f) = &result.failure {
         println!("failure:    {f}");
     }
-    let stem = format!("{}_start{}_seed{}", result.stack_name, args.start, args.seed);
+    let stem = format!(
+        "{}_start{}_seed{}",
+        result.stack_name, args.start, args.seed
+    );
     plot::write_run(&result, d_bar(&args.stack), &args.out, &stem)?;
-    println!("figure:     {}", args.out.join(format!("{stem}.png")).display());
+    println!(
+        "figure:     {}",
+        args.out.join(format!("{stem}.png")).display()
+    );
     Ok(())
 }

@@ -19,16 +19,25 @@ fn stack(dir: &Path, body: &str) -> Runtime {
         "plugin_path = [{:?}, {:?}]\n[robot]\nurdf = {:?}\nbase = \"panda_link0\"\ntip = \"panda_tcp\"\nrate_hz = 1000.0\n\n[output]\ntransport = \"sim\"\ntopic = \"panda/command\"\n\n{body}",
         plugin_dir().display().to_string(),
         dir.display().to_string(),
-        repo().join("configs/robots/panda.urdf").display().to_string(),
+        repo()
+            .join("configs/robots/panda.urdf")
+            .display()
+            .to_string(),
     );
     let path = dir.join("stack.toml");
     std::fs::write(&path, &text).unwrap();
-    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}"))).unwrap_or_else(|e| panic!("{e}"))
+    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}")))
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Run `cycles` cycles integrating q with the command; check every command is
 /// finite and within velocity and acceleration limits. Returns q.
-fn drive(rt: &mut Runtime, q: &mut [f64; 7], cycles: usize, samples: &[Option<InputSample<'_>>]) -> Vec<Status> {
+fn drive(
+    rt: &mut Runtime,
+    q: &mut [f64; 7],
+    cycles: usize,
+    samples: &[Option<InputSample<'_>>],
+) -> Vec<Status> {
     let dt = rt.dt();
     let mut prev = [0.0; 7];
     let mut statuses = Vec::new();
@@ -37,8 +46,17 @@ fn drive(rt: &mut Runtime, q: &mut [f64; 7], cycles: usize, samples: &[Option<In
         let cmd = rt.step(t, q, samples).unwrap().to_vec();
         for i in 0..7 {
             assert!(cmd[i].is_finite(), "cycle {k}: non-finite command");
-            assert!(cmd[i].abs() <= QD[i] + 1e-9, "cycle {k}: joint {i} velocity {}", cmd[i]);
-            assert!((cmd[i] - prev[i]).abs() <= QDD[i] * dt + 1e-9, "cycle {k}: joint {i} jumps {} -> {}", prev[i], cmd[i]);
+            assert!(
+                cmd[i].abs() <= QD[i] + 1e-9,
+                "cycle {k}: joint {i} velocity {}",
+                cmd[i]
+            );
+            assert!(
+                (cmd[i] - prev[i]).abs() <= QDD[i] * dt + 1e-9,
+                "cycle {k}: joint {i} jumps {} -> {}",
+                prev[i],
+                cmd[i]
+            );
             q[i] += cmd[i] * dt;
         }
         prev.copy_from_slice(&cmd);
@@ -51,17 +69,34 @@ fn drive(rt: &mut Runtime, q: &mut [f64; 7], cycles: usize, samples: &[Option<In
 fn c_plugin_runs_in_a_stack_and_centres_the_joints() {
     let dir = temp_dir("rt-c");
     build_c_posture(&dir, "posture_c", &[]);
-    let mut rt = stack(&dir, "[[task]]\nname = \"posture\"\nplugin = \"posture_c\"\nparams = { gain = 1.0 }\n");
+    let mut rt = stack(
+        &dir,
+        "[[task]]\nname = \"posture\"\nplugin = \"posture_c\"\nparams = { gain = 1.0 }\n",
+    );
     assert_eq!(rt.task_plugins().next(), Some(("posture_c", "0.1.0")));
     let mut q = READY;
-    let mid: Vec<f64> = (0..7).map(|i| 0.5 * (rt.model().limits().q_min[i] + rt.model().limits().q_max[i])).collect();
-    let dist = |q: &[f64; 7]| q.iter().zip(&mid).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    let mid: Vec<f64> = (0..7)
+        .map(|i| 0.5 * (rt.model().limits().q_min[i] + rt.model().limits().q_max[i]))
+        .collect();
+    let dist = |q: &[f64; 7]| {
+        q.iter()
+            .zip(&mid)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
     let before = dist(&q);
     drive(&mut rt, &mut q, 3000, &[]);
     let after = dist(&q);
-    assert!(after < 0.1 * before, "posture task centres the joints: {before} -> {after}");
+    assert!(
+        after < 0.1 * before,
+        "posture task centres the joints: {before} -> {after}"
+    );
     let r = rt.task_report(0).unwrap();
-    assert!(r.ran && r.rows == 7 && (r.residual - after).abs() < 0.05, "{r:?}");
+    assert!(
+        r.ran && r.rows == 7 && (r.residual - after).abs() < 0.05,
+        "{r:?}"
+    );
     assert_eq!(rt.status(), Status::Running);
 }
 
@@ -76,14 +111,37 @@ fn a_panicking_task_triggers_a_latched_safe_stop() {
     let mut q = READY;
     let statuses = drive(&mut rt, &mut q, 1500, &[]);
     assert!(statuses[..500].iter().all(|s| *s == Status::Running));
-    assert_eq!(statuses[500], Status::Stopping, "stop begins on the faulty cycle");
+    assert_eq!(
+        statuses[500],
+        Status::Stopping,
+        "stop begins on the faulty cycle"
+    );
     assert_eq!(*statuses.last().unwrap(), Status::Stopped);
-    assert!(rt.command().iter().all(|c| *c == 0.0), "stopped means zero velocity");
+    assert!(
+        rt.command().iter().all(|c| *c == 0.0),
+        "stopped means zero velocity"
+    );
     let fault = rt.stop_reason().unwrap();
-    assert!(matches!(fault, Fault::TaskError { task: 0, status: priostack_abi::PS_ERR_PANIC }), "{fault:?}");
+    assert!(
+        matches!(
+            fault,
+            Fault::TaskError {
+                task: 0,
+                status: priostack_abi::PS_ERR_PANIC
+            }
+        ),
+        "{fault:?}"
+    );
     let text = rt.describe_fault(&fault);
-    assert!(text.contains("task `bad`") && text.contains("plugin faulty") && text.contains("panicked"), "{text}");
-    assert_eq!(rt.faults().task_errors, 1, "a poisoned instance is not called again while stopped");
+    assert!(
+        text.contains("task `bad`") && text.contains("plugin faulty") && text.contains("panicked"),
+        "{text}"
+    );
+    assert_eq!(
+        rt.faults().task_errors,
+        1,
+        "a poisoned instance is not called again while stopped"
+    );
     // Latched: still stopped after more cycles; reset clears it.
     drive(&mut rt, &mut q, 10, &[]);
     assert_eq!(rt.status(), Status::Stopped);
@@ -104,7 +162,13 @@ fn a_nan_output_drops_the_task_and_the_rest_keeps_running() {
     assert!(statuses.iter().all(|s| *s == Status::Running));
     assert!(rt.task_report(0).unwrap().dropped);
     assert!(rt.task_report(1).unwrap().ran);
-    assert_eq!(rt.last_fault(), Some(Fault::TaskOutput { task: 0, what: OutputFault::NonFiniteReference }));
+    assert_eq!(
+        rt.last_fault(),
+        Some(Fault::TaskOutput {
+            task: 0,
+            what: OutputFault::NonFiniteReference
+        })
+    );
     assert_eq!(rt.faults().bad_outputs, 1);
 }
 
@@ -112,16 +176,32 @@ fn a_nan_output_drops_the_task_and_the_rest_keeps_running() {
 fn wrong_row_counts_and_infinite_jacobians_are_rejected() {
     for (fault, what) in [("inf_jacobian", OutputFault::NonFiniteJacobian)] {
         let dir = temp_dir(&format!("rt-{fault}"));
-        let mut rt = stack(&dir, &format!("[[task]]\nname = \"bad\"\nplugin = \"faulty\"\nparams = {{ fault = \"{fault}\" }}\n"));
+        let mut rt = stack(
+            &dir,
+            &format!(
+                "[[task]]\nname = \"bad\"\nplugin = \"faulty\"\nparams = {{ fault = \"{fault}\" }}\n"
+            ),
+        );
         let mut q = READY;
         drive(&mut rt, &mut q, 50, &[]);
-        assert_eq!(rt.stop_reason(), Some(Fault::TaskOutput { task: 0, what }), "{fault}");
+        assert_eq!(
+            rt.stop_reason(),
+            Some(Fault::TaskOutput { task: 0, what }),
+            "{fault}"
+        );
     }
     let dir = temp_dir("rt-rows");
-    let mut rt = stack(&dir, "[[task]]\nname = \"bad\"\nplugin = \"faulty\"\nparams = { fault = \"too_many_rows\" }\n");
+    let mut rt = stack(
+        &dir,
+        "[[task]]\nname = \"bad\"\nplugin = \"faulty\"\nparams = { fault = \"too_many_rows\" }\n",
+    );
     let mut q = READY;
     drive(&mut rt, &mut q, 50, &[]);
-    assert!(matches!(rt.stop_reason(), Some(Fault::TaskError { task: 0, .. })), "{:?}", rt.stop_reason());
+    assert!(
+        matches!(rt.stop_reason(), Some(Fault::TaskError { task: 0, .. })),
+        "{:?}",
+        rt.stop_reason()
+    );
 }
 
 #[test]
@@ -137,16 +217,28 @@ fn a_stale_input_stops_and_refused_samples_are_counted() {
     // Fresh samples every 10 cycles keep it running.
     for k in 0..200u64 {
         let t = k as f64 * dt;
-        let s = InputSample { sequence: k / 10, stamp: (k / 10 * 10) as f64 * dt, data: SampleData::Bytes(&payload) };
+        let s = InputSample {
+            sequence: k / 10,
+            stamp: (k / 10 * 10) as f64 * dt,
+            data: SampleData::Bytes(&payload),
+        };
         rt.step(t, &q, &[Some(s)]).unwrap();
     }
     assert_eq!(rt.status(), Status::Running);
     // A replayed old sample is refused and counted.
-    let old = InputSample { sequence: 3, stamp: 0.03, data: SampleData::Bytes(&payload) };
+    let old = InputSample {
+        sequence: 3,
+        stamp: 0.03,
+        data: SampleData::Bytes(&payload),
+    };
     rt.step(0.2, &q, &[Some(old)]).unwrap();
     assert_eq!(rt.faults().rejected_samples, 1);
     // Then the publisher dies: after max_age the stack's policy (stop) applies.
-    let last = InputSample { sequence: 19, stamp: 0.19, data: SampleData::Bytes(&payload) };
+    let last = InputSample {
+        sequence: 19,
+        stamp: 0.19,
+        data: SampleData::Bytes(&payload),
+    };
     let mut stopped_at = None;
     for k in 201..400u64 {
         let t = k as f64 * dt;
@@ -154,19 +246,33 @@ fn a_stale_input_stops_and_refused_samples_are_counted() {
         if rt.status() != Status::Running && stopped_at.is_none() {
             stopped_at = Some(t);
         }
-        q.iter_mut().zip(rt.command()).for_each(|(a, v)| *a += v * dt);
+        q.iter_mut()
+            .zip(rt.command())
+            .for_each(|(a, v)| *a += v * dt);
     }
     let t = stopped_at.expect("stale input stops the robot");
-    assert!((t - (0.19 + 0.05)).abs() < 2.0 * dt, "stopped at {t}, expected at 0.24");
-    assert!(matches!(rt.stop_reason(), Some(Fault::StaleInput { input: 0, .. })));
-    assert!(rt.describe_fault(&rt.stop_reason().unwrap()).contains("input `aux`: stale"));
+    assert!(
+        (t - (0.19 + 0.05)).abs() < 2.0 * dt,
+        "stopped at {t}, expected at 0.24"
+    );
+    assert!(matches!(
+        rt.stop_reason(),
+        Some(Fault::StaleInput { input: 0, .. })
+    ));
+    assert!(
+        rt.describe_fault(&rt.stop_reason().unwrap())
+            .contains("input `aux`: stale")
+    );
 }
 
 #[test]
 fn non_finite_joint_state_stops_without_forwarding_nan() {
     let dir = temp_dir("rt-badq");
     build_c_posture(&dir, "posture_c", &[]);
-    let mut rt = stack(&dir, "[[task]]\nname = \"posture\"\nplugin = \"posture_c\"\nparams = { gain = 1.0 }\n");
+    let mut rt = stack(
+        &dir,
+        "[[task]]\nname = \"posture\"\nplugin = \"posture_c\"\nparams = { gain = 1.0 }\n",
+    );
     let mut q = READY;
     drive(&mut rt, &mut q, 100, &[]);
     let mut bad = q;
@@ -181,10 +287,19 @@ fn unknown_tip_link_names_the_place_in_the_stack() {
     let dir = temp_dir("rt-tip");
     let text = format!(
         "[robot]\nurdf = {:?}\nbase = \"panda_link0\"\ntip = \"panda_gripper\"\n\n[output]\ntransport = \"sim\"\ntopic = \"c\"\n\n[[task]]\nname = \"x\"\nplugin = \"faulty\"\n",
-        repo().join("configs/robots/panda.urdf").display().to_string()
+        repo()
+            .join("configs/robots/panda.urdf")
+            .display()
+            .to_string()
     );
     let path = dir.join("stack.toml");
     std::fs::write(&path, text).unwrap();
-    let err = Runtime::new(Stack::load(&path).unwrap()).err().expect("refused").to_string();
-    assert!(err.contains("stack.toml:4:7") && err.contains("panda_gripper"), "{err}");
+    let err = Runtime::new(Stack::load(&path).unwrap())
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        err.contains("stack.toml:4:7") && err.contains("panda_gripper"),
+        "{err}"
+    );
 }

@@ -253,9 +253,16 @@ impl<'a> Context<'a> {
 
     /// Position Jacobian (3 × dof, row-major into `out`, `out.len() >= 3·dof`)
     /// of `point` (base frame) rigidly attached to `link`.
-    pub fn point_jacobian(&self, link: usize, point: [f64; 3], out: &mut [f64]) -> Result<(), TaskError> {
+    pub fn point_jacobian(
+        &self,
+        link: usize,
+        point: [f64; 3],
+        out: &mut [f64],
+    ) -> Result<(), TaskError> {
         if out.len() < 3 * self.dof {
-            return Err(TaskError::new("point_jacobian: output shorter than 3 x dof"));
+            return Err(TaskError::new(
+                "point_jacobian: output shorter than 3 x dof",
+            ));
         }
         let Some(f) = self.raw.jacobian else {
             return Err(TaskError::new("host provides no Jacobian service"));
@@ -273,7 +280,9 @@ impl<'a> Context<'a> {
         if status == PS_OK {
             Ok(())
         } else {
-            Err(TaskError::new("Jacobian service refused the request (bad link index?)"))
+            Err(TaskError::new(
+                "Jacobian service refused the request (bad link index?)",
+            ))
         }
     }
 }
@@ -422,13 +431,18 @@ impl StaticTable {
 #[macro_export]
 macro_rules! export_task {
     ($ty:ty) => {
-        $crate::export_task!($ty, name = env!("CARGO_PKG_NAME"), version = env!("CARGO_PKG_VERSION"));
+        $crate::export_task!(
+            $ty,
+            name = env!("CARGO_PKG_NAME"),
+            version = env!("CARGO_PKG_VERSION")
+        );
     };
     ($ty:ty, name = $name:expr, version = $version:expr) => {
         /// The plugin table read by the priostack host (ABI entry symbol).
         #[allow(non_upper_case_globals)]
         #[unsafe(no_mangle)]
-        pub static priostack_plugin: $crate::StaticTable = $crate::StaticTable::new::<$ty>($name, $version);
+        pub static priostack_plugin: $crate::StaticTable =
+            $crate::StaticTable::new::<$ty>($name, $version);
     };
 }
 
@@ -492,7 +506,8 @@ unsafe fn slice_mut<'a, T>(ptr: *mut T, len: usize) -> &'a mut [T] {
 unsafe fn setup_from(info: &PsCreateInfo) -> Setup {
     // SAFETY: the host passes arrays of the stated lengths (caller's contract).
     unsafe {
-        let names = |p: *const PsStr, n: usize| slice(p, n).iter().map(|s| s.as_str().to_owned()).collect();
+        let names =
+            |p: *const PsStr, n: usize| slice(p, n).iter().map(|s| s.as_str().to_owned()).collect();
         Setup {
             dof: info.dof as usize,
             link_names: names(info.link_names, info.links as usize),
@@ -515,37 +530,52 @@ unsafe extern "C" fn create_shim<T: Task>(
     instance_out: *mut *mut c_void,
     error: PsErrorBuf,
 ) -> PsStatus {
-    let result = catch_unwind(AssertUnwindSafe(|| -> Result<(*mut c_void, PsTaskShape), (PsStatus, String)> {
-        if info.is_null() || shape_out.is_null() || instance_out.is_null() {
-            return Err((PS_ERR, "null pointer passed to create".into()));
-        }
-        // SAFETY: non-null, and the host passes a valid PsCreateInfo for the call.
-        let info = unsafe { &*info };
-        if info.struct_size < std::mem::size_of::<PsCreateInfo>() {
-            return Err((PS_ERR, format!(
-                "host PsCreateInfo is {} bytes, plugin needs {}",
-                info.struct_size,
-                std::mem::size_of::<PsCreateInfo>()
-            )));
-        }
-        // SAFETY: validated host data.
-        let setup = unsafe { setup_from(info) };
-        // SAFETY: the stack text is valid UTF-8 owned by the host for the call.
-        let text = unsafe { info.stack_text.as_str() };
-        let params: T::Params = parse_params(text, &setup.stack_path, info.task_index as usize, &setup.task_name)
+    let result = catch_unwind(AssertUnwindSafe(
+        || -> Result<(*mut c_void, PsTaskShape), (PsStatus, String)> {
+            if info.is_null() || shape_out.is_null() || instance_out.is_null() {
+                return Err((PS_ERR, "null pointer passed to create".into()));
+            }
+            // SAFETY: non-null, and the host passes a valid PsCreateInfo for the call.
+            let info = unsafe { &*info };
+            if info.struct_size < std::mem::size_of::<PsCreateInfo>() {
+                return Err((
+                    PS_ERR,
+                    format!(
+                        "host PsCreateInfo is {} bytes, plugin needs {}",
+                        info.struct_size,
+                        std::mem::size_of::<PsCreateInfo>()
+                    ),
+                ));
+            }
+            // SAFETY: validated host data.
+            let setup = unsafe { setup_from(info) };
+            // SAFETY: the stack text is valid UTF-8 owned by the host for the call.
+            let text = unsafe { info.stack_text.as_str() };
+            let params: T::Params = parse_params(
+                text,
+                &setup.stack_path,
+                info.task_index as usize,
+                &setup.task_name,
+            )
             .map_err(|e| (PS_ERR_PARAMS, e.to_string()))?;
-        let task = T::new(params, &setup).map_err(|e| (PS_ERR, e.to_string()))?;
-        let shape = task.shape();
-        let raw_shape = PsTaskShape {
-            max_rows: shape.max_rows as u32,
-            form: match shape.form {
-                Form::Reference => PS_FORM_REFERENCE,
-                Form::Gradient => PS_FORM_GRADIENT,
-            },
-        };
-        let inst = Box::new(Instance { task, dof: setup.dof, shape, poisoned: false });
-        Ok((Box::into_raw(inst).cast(), raw_shape))
-    }));
+            let task = T::new(params, &setup).map_err(|e| (PS_ERR, e.to_string()))?;
+            let shape = task.shape();
+            let raw_shape = PsTaskShape {
+                max_rows: shape.max_rows as u32,
+                form: match shape.form {
+                    Form::Reference => PS_FORM_REFERENCE,
+                    Form::Gradient => PS_FORM_GRADIENT,
+                },
+            };
+            let inst = Box::new(Instance {
+                task,
+                dof: setup.dof,
+                shape,
+                poisoned: false,
+            });
+            Ok((Box::into_raw(inst).cast(), raw_shape))
+        },
+    ));
     match result {
         Ok(Ok((ptr, shape))) => {
             // SAFETY: checked non-null above.

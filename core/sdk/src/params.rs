@@ -60,9 +60,16 @@ pub fn parse_params<P: DeserializeOwned>(
 ) -> Result<P, ParamsError> {
     let err_at = |offset: Option<usize>, message: String| {
         let (line, column) = offset.map_or((0, 0), |o| line_col(text, o));
-        ParamsError { file: path.to_path_buf(), line, column, task: task.to_owned(), message }
+        ParamsError {
+            file: path.to_path_buf(),
+            line,
+            column,
+            task: task.to_owned(),
+            message,
+        }
     };
-    let doc = DeTable::parse(text).map_err(|e| err_at(e.span().map(|s| s.start), e.message().to_owned()))?;
+    let doc = DeTable::parse(text)
+        .map_err(|e| err_at(e.span().map(|s| s.start), e.message().to_owned()))?;
     let tasks = doc
         .get_ref()
         .iter()
@@ -70,15 +77,24 @@ pub fn parse_params<P: DeserializeOwned>(
         .map(|(_, v)| v)
         .ok_or_else(|| err_at(None, "stack has no [[task]] array".into()))?;
     let DeValue::Array(tasks) = tasks.get_ref() else {
-        return Err(err_at(Some(tasks.span().start), "`task` must be an array of tables".into()));
+        return Err(err_at(
+            Some(tasks.span().start),
+            "`task` must be an array of tables".into(),
+        ));
     };
     let entry = tasks
         .get(task_index)
         .ok_or_else(|| err_at(None, format!("no task at index {task_index}")))?;
     let DeValue::Table(table) = entry.get_ref() else {
-        return Err(err_at(Some(entry.span().start), "task entry is not a table".into()));
+        return Err(err_at(
+            Some(entry.span().start),
+            "task entry is not a table".into(),
+        ));
     };
-    let params = table.iter().find(|(k, _)| k.get_ref() == "params").map(|(_, v)| v.clone());
+    let params = table
+        .iter()
+        .find(|(k, _)| k.get_ref() == "params")
+        .map(|(_, v)| v.clone());
     let value = match params {
         Some(v) => v,
         None => {
@@ -86,7 +102,8 @@ pub fn parse_params<P: DeserializeOwned>(
             serde_spanned::Spanned::new(span, DeValue::Table(DeTable::new()))
         }
     };
-    P::deserialize(ValueDeserializer::from(value)).map_err(|e| err_at(e.span().map(|s| s.start), e.message().to_owned()))
+    P::deserialize(ValueDeserializer::from(value))
+        .map_err(|e| err_at(e.span().map(|s| s.start), e.message().to_owned()))
 }
 
 #[cfg(test)]
@@ -124,9 +141,19 @@ mod tests {
     fn wrong_type_points_at_the_value() {
         let e = parse_params::<P>(STACK, Path::new("s.toml"), 2, "c").unwrap_err();
         let line = STACK.lines().position(|l| l.contains("\"fast\"")).unwrap() + 1;
-        let col = STACK.lines().nth(line - 1).unwrap().find("\"fast\"").unwrap() + 1;
+        let col = STACK
+            .lines()
+            .nth(line - 1)
+            .unwrap()
+            .find("\"fast\"")
+            .unwrap()
+            + 1;
         assert_eq!((e.line, e.column), (line, col), "{e}");
-        assert!(e.to_string().starts_with(&format!("s.toml:{line}:{col}: task `c`")), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with(&format!("s.toml:{line}:{col}: task `c`")),
+            "{e}"
+        );
     }
 
     #[test]

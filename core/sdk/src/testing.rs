@@ -6,7 +6,10 @@
 //! shims use. (Loading the built library through the real host is the job of
 //! the engine's tests and the conformance testkit.)
 
-use crate::abi::{PS_ERR, PS_OK, PsContact, PsContext, PsFrame, PsMatrixMut, PsObstacle, PsSlice, PsSliceMut, PsStatus, PsTaskOutput};
+use crate::abi::{
+    PS_ERR, PS_OK, PsContact, PsContext, PsFrame, PsMatrixMut, PsObstacle, PsSlice, PsSliceMut,
+    PsStatus, PsTaskOutput,
+};
 use crate::{Context, Form, Output, Setup, Shape, Task, TaskError, parse_params};
 use std::ffi::c_void;
 use std::path::PathBuf;
@@ -43,7 +46,13 @@ impl World {
             dt: 0.001,
             q: vec![0.0; dof],
             qd: vec![0.0; dof],
-            frames: vec![PsFrame { position: [0.0; 3], rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] }; links],
+            frames: vec![
+                PsFrame {
+                    position: [0.0; 3],
+                    rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+                };
+                links
+            ],
             contacts: Vec::new(),
             obstacles: Vec::new(),
             jacobian: Box::new(move |_, _, out| {
@@ -54,14 +63,23 @@ impl World {
     }
 }
 
-unsafe extern "C" fn world_jacobian(host: *const c_void, link: u32, point: *const f64, out: PsMatrixMut) -> PsStatus {
+unsafe extern "C" fn world_jacobian(
+    host: *const c_void,
+    link: u32,
+    point: *const f64,
+    out: PsMatrixMut,
+) -> PsStatus {
     // SAFETY: `host` is the &World passed by Harness::update for this call,
     // `point` has 3 values, `out` is a 3 × dof row-major buffer (Context checks).
     unsafe {
         let world = &*host.cast::<World>();
         let p = [*point, *point.add(1), *point.add(2)];
         let buf = std::slice::from_raw_parts_mut(out.ptr, out.rows * out.cols);
-        if (world.jacobian)(link as usize, p, buf) { PS_OK } else { PS_ERR }
+        if (world.jacobian)(link as usize, p, buf) {
+            PS_OK
+        } else {
+            PS_ERR
+        }
     }
 }
 
@@ -121,12 +139,23 @@ impl<T: Task> Harness<T> {
     /// Create the task from a params table written as TOML (the body of
     /// `[task.params]`), exactly as the shim would.
     pub fn new(params_toml: &str, setup: &Setup) -> Result<Self, TaskError> {
-        let text = format!("[[task]]\nname = \"{}\"\n[task.params]\n{params_toml}\n", setup.task_name);
+        let text = format!(
+            "[[task]]\nname = \"{}\"\n[task.params]\n{params_toml}\n",
+            setup.task_name
+        );
         let params: T::Params = parse_params(&text, &setup.stack_path, 0, &setup.task_name)?;
         let task = T::new(params, setup)?;
         let shape = task.shape();
         let (m, n) = (shape.max_rows, setup.dof);
-        Ok(Harness { task, shape, dof: n, jac: vec![0.0; m * n], reference: vec![0.0; m], gradient: vec![0.0; n], activation: vec![0.0; m] })
+        Ok(Harness {
+            task,
+            shape,
+            dof: n,
+            jac: vec![0.0; m * n],
+            reference: vec![0.0; m],
+            gradient: vec![0.0; n],
+            activation: vec![0.0; m],
+        })
     }
 
     /// Run one update against `world`.
@@ -137,8 +166,14 @@ impl<T: Task> Harness<T> {
             time: world.time,
             dt: world.dt,
             cycle: 0,
-            q: PsSlice { ptr: world.q.as_ptr(), len: world.q.len() },
-            qd: PsSlice { ptr: world.qd.as_ptr(), len: world.qd.len() },
+            q: PsSlice {
+                ptr: world.q.as_ptr(),
+                len: world.q.len(),
+            },
+            qd: PsSlice {
+                ptr: world.qd.as_ptr(),
+                len: world.qd.len(),
+            },
             frames: world.frames.as_ptr(),
             links: world.frames.len(),
             jacobian: Some(world_jacobian),
@@ -153,10 +188,25 @@ impl<T: Task> Harness<T> {
         let mut raw_out = PsTaskOutput {
             rows: 0,
             reserved: 0,
-            jacobian: PsMatrixMut { ptr: self.jac.as_mut_ptr(), rows: m, cols: n, row_stride: n, col_stride: 1 },
-            reference: PsSliceMut { ptr: self.reference.as_mut_ptr(), len: m },
-            gradient: PsSliceMut { ptr: self.gradient.as_mut_ptr(), len: n },
-            activation: PsSliceMut { ptr: self.activation.as_mut_ptr(), len: m },
+            jacobian: PsMatrixMut {
+                ptr: self.jac.as_mut_ptr(),
+                rows: m,
+                cols: n,
+                row_stride: n,
+                col_stride: 1,
+            },
+            reference: PsSliceMut {
+                ptr: self.reference.as_mut_ptr(),
+                len: m,
+            },
+            gradient: PsSliceMut {
+                ptr: self.gradient.as_mut_ptr(),
+                len: n,
+            },
+            activation: PsSliceMut {
+                ptr: self.activation.as_mut_ptr(),
+                len: m,
+            },
             residual: 0.0,
             phase: 0,
             flags: 0,
@@ -173,7 +223,11 @@ impl<T: Task> Harness<T> {
             rows,
             jacobian: self.jac[..rows * n].to_vec(),
             reference: self.reference[..rows].to_vec(),
-            gradient: if self.shape.form == Form::Gradient { self.gradient.clone() } else { Vec::new() },
+            gradient: if self.shape.form == Form::Gradient {
+                self.gradient.clone()
+            } else {
+                Vec::new()
+            },
             activation: self.activation[..rows].to_vec(),
             residual: raw_out.residual,
             phase: raw_out.phase,

@@ -99,7 +99,9 @@ pub enum RunError {
     #[error(transparent)]
     Lockstep(#[from] LockstepError),
     /// The stack has no `trajectory` task to measure.
-    #[error("{0}: the stack has no task using the `trajectory` plugin; the experiment measures its ‖e‖")]
+    #[error(
+        "{0}: the stack has no task using the `trajectory` plugin; the experiment measures its ‖e‖"
+    )]
     NoTrajectory(String),
 }
 
@@ -114,10 +116,15 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
     let stack_name = stem(&spec.stack);
     let runtime = Runtime::new(stack)?;
     let scene = Scene::load(&spec.scene)?;
-    let config = SimConfig { seed: spec.seed, dt: runtime.dt(), ..SimConfig::default() };
+    let config = SimConfig {
+        seed: spec.seed,
+        dt: runtime.dt(),
+        ..SimConfig::default()
+    };
     let mut ls = Lockstep::new(runtime, scene, spec.start, config)?;
     let rt = &ls.runtime;
-    let traj = task_by_plugin(rt, "trajectory").ok_or_else(|| RunError::NoTrajectory(spec.stack.display().to_string()))?;
+    let traj = task_by_plugin(rt, "trajectory")
+        .ok_or_else(|| RunError::NoTrajectory(spec.stack.display().to_string()))?;
     let contact = task_by_plugin(rt, "contact");
     let avoid = task_by_plugin(rt, "obstacle");
     let kinds: Vec<InputKind> = rt.input_kinds().collect();
@@ -138,7 +145,12 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
         cycles += 1;
         let rt = &ls.runtime;
         let cmd = rt.command();
-        let dq = cmd.iter().zip(&prev_cmd).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+        let dq = cmd
+            .iter()
+            .zip(&prev_cmd)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
         max_dqdot = max_dqdot.max(dq);
         prev_cmd.copy_from_slice(cmd);
         let e = rt.task_report(traj).map_or(0.0, |r| r.residual);
@@ -157,9 +169,14 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
             let obstacles = tof.map_or(&[][..], |s| rt.obstacles(s));
             let obstacle_distance = obstacles
                 .iter()
-                .map(|o| (o.distance[0].powi(2) + o.distance[1].powi(2) + o.distance[2].powi(2)).sqrt())
+                .map(|o| {
+                    (o.distance[0].powi(2) + o.distance[1].powi(2) + o.distance[2].powi(2)).sqrt()
+                })
                 .fold(f64::NAN, f64::min);
-            let active = |t: Option<usize>| t.and_then(|i| rt.task_report(i)).is_some_and(|r| r.ran && r.activation > 0.0);
+            let active = |t: Option<usize>| {
+                t.and_then(|i| rt.task_report(i))
+                    .is_some_and(|r| r.ran && r.activation > 0.0)
+            };
             records.push(Record {
                 t: info.time,
                 e,
@@ -181,12 +198,19 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
             next_progress += 1.0;
         }
         if info.status != Status::Running {
-            let reason = rt.stop_reason().map(|f| rt.describe_fault(&f)).unwrap_or_else(|| "stopped".into());
+            let reason = rt
+                .stop_reason()
+                .map(|f| rt.describe_fault(&f))
+                .unwrap_or_else(|| "stopped".into());
             outcome = Some((info.time, false, Some(format!("safe stop: {reason}"))));
         } else if info.done {
             outcome = Some((info.time + dt, true, None));
         } else if info.time + dt >= spec.timeout {
-            outcome = Some((spec.timeout, false, Some(format!("timeout after {:.0} s", spec.timeout))));
+            outcome = Some((
+                spec.timeout,
+                false,
+                Some(format!("timeout after {:.0} s", spec.timeout)),
+            ));
         }
     }
     let (t, success, failure) = outcome.expect("loop ends with an outcome");
@@ -208,5 +232,8 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
 
 /// File stem of a path, for naming stacks in tables.
 pub fn stem(path: &Path) -> String {
-    path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
+    path.file_stem().map_or_else(
+        || path.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
 }

@@ -24,3 +24,5 @@ pub use scene::{Scene, SceneBox, SceneError, StartPose};
 pub use sim::{
     GroundTruth, SensorSample, SimConfig, SimError, Simulator, TOF_STATUS_DROPPED, TofSample,
 };
+pub mod experiment;
+pub mod lockstep;

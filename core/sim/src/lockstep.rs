@@ -65,8 +65,17 @@ pub struct StepInfo {
 
 impl Lockstep {
     /// Put `runtime` in front of a simulator of `scene` at start pose `start`.
-    pub fn new(runtime: Runtime, scene: Scene, start: usize, config: SimConfig) -> Result<Lockstep, LockstepError> {
-        let kinds: Vec<(String, InputKind)> = runtime.input_names().map(str::to_owned).zip(runtime.input_kinds()).collect();
+    pub fn new(
+        runtime: Runtime,
+        scene: Scene,
+        start: usize,
+        config: SimConfig,
+    ) -> Result<Lockstep, LockstepError> {
+        let kinds: Vec<(String, InputKind)> = runtime
+            .input_names()
+            .map(str::to_owned)
+            .zip(runtime.input_kinds())
+            .collect();
         if kinds.len() > MAX_INPUTS {
             return Err(LockstepError::TooManyInputs(kinds.len()));
         }
@@ -86,16 +95,30 @@ impl Lockstep {
                 return Err(LockstepError::Duplicate(other.clone(), name.clone(), label));
             }
             seen.push((label, name.clone()));
-            let path = section.calibration.as_ref().expect("config guarantees calibration for tactile/tof");
-            let err = |e: &dyn std::fmt::Display| LockstepError::Calibration { input: name.clone(), message: e.to_string() };
+            let path = section
+                .calibration
+                .as_ref()
+                .expect("config guarantees calibration for tactile/tof");
+            let err = |e: &dyn std::fmt::Display| LockstepError::Calibration {
+                input: name.clone(),
+                message: e.to_string(),
+            };
             match kind {
-                InputKind::Tactile => skin = Some(SkinCalibration::load(path, &link_index).map_err(|e| err(&e))?),
-                InputKind::Tof => tof = Some(TofCalibration::load(path, &link_index).map_err(|e| err(&e))?),
+                InputKind::Tactile => {
+                    skin = Some(SkinCalibration::load(path, &link_index).map_err(|e| err(&e))?)
+                }
+                InputKind::Tof => {
+                    tof = Some(TofCalibration::load(path, &link_index).map_err(|e| err(&e))?)
+                }
                 _ => {}
             }
         }
         let sim = Simulator::new(model, scene, skin, tof, start, config)?;
-        Ok(Lockstep { sim, runtime, sources: kinds.into_iter().map(|(_, k)| k).collect() })
+        Ok(Lockstep {
+            sim,
+            runtime,
+            sources: kinds.into_iter().map(|(_, k)| k).collect(),
+        })
     }
 
     /// One control period: sample the simulator, run a cycle, apply the
@@ -113,7 +136,10 @@ impl Lockstep {
                 InputKind::Tof => self.sim.tof().map(|s| InputSample {
                     sequence: s.sequence,
                     stamp: s.stamp,
-                    data: SampleData::Tof { distance_mm: s.distance_mm, status: s.status },
+                    data: SampleData::Tof {
+                        distance_mm: s.distance_mm,
+                        status: s.status,
+                    },
                 }),
                 _ => None,
             };
@@ -126,6 +152,11 @@ impl Lockstep {
             done |= r.flags & PS_FLAG_DONE != 0;
             milestone |= r.flags & PS_FLAG_MILESTONE != 0;
         }
-        Ok(StepInfo { time, status: self.runtime.status(), done, milestone })
+        Ok(StepInfo {
+            time,
+            status: self.runtime.status(),
+            done,
+            milestone,
+        })
     }
 }

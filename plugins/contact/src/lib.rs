@@ -49,20 +49,32 @@ impl Task for Contact {
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
         if !(params.gain.is_finite() && params.gain > 0.0) {
-            return Err(TaskError::msg(format!("gain must be finite and > 0, got {}", params.gain)));
+            return Err(TaskError::msg(format!(
+                "gain must be finite and > 0, got {}",
+                params.gain
+            )));
         }
         let a = params.activation;
         if !(a.on.is_finite() && a.full.is_finite() && a.on >= 0.0 && a.full > a.on) {
-            return Err(TaskError::msg(format!("activation needs 0 <= on < full, got on = {}, full = {}", a.on, a.full)));
+            return Err(TaskError::msg(format!(
+                "activation needs 0 <= on < full, got on = {}, full = {}",
+                a.on, a.full
+            )));
         }
         if params.max_contacts == 0 {
             return Err(TaskError::new("max_contacts must be at least 1"));
         }
-        Ok(Contact { jac: vec![0.0; 3 * setup.dof], params })
+        Ok(Contact {
+            jac: vec![0.0; 3 * setup.dof],
+            params,
+        })
     }
 
     fn shape(&self) -> Shape {
-        Shape { max_rows: self.params.max_contacts, form: Form::Gradient }
+        Shape {
+            max_rows: self.params.max_contacts,
+            form: Form::Gradient,
+        }
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -76,10 +88,16 @@ impl Task for Contact {
         let mut v_c = 0.0;
         for (j, c) in contacts.iter().take(rows).enumerate() {
             ctx.point_jacobian(c.link as usize, c.point, &mut self.jac)?;
-            let a = activation::inc(self.params.activation.on, self.params.activation.full, c.force);
+            let a = activation::inc(
+                self.params.activation.on,
+                self.params.activation.full,
+                c.force,
+            );
             let scale = self.params.gain * a * c.force;
             for col in 0..n {
-                let h = c.normal[0] * self.jac[col] + c.normal[1] * self.jac[n + col] + c.normal[2] * self.jac[2 * n + col];
+                let h = c.normal[0] * self.jac[col]
+                    + c.normal[1] * self.jac[n + col]
+                    + c.normal[2] * self.jac[2 * n + col];
                 out.jacobian_row(j)[col] = h;
                 out.gradient()[col] += scale * h;
             }
@@ -91,4 +109,8 @@ impl Task for Contact {
     }
 }
 
-priostack_sdk::export_task!(Contact, name = "contact", version = env!("CARGO_PKG_VERSION"));
+priostack_sdk::export_task!(
+    Contact,
+    name = "contact",
+    version = env!("CARGO_PKG_VERSION")
+);

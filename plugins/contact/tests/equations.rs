@@ -26,8 +26,20 @@ const PARAMS: &str = "gain = 5e-6\nactivation = { on = 400.0, full = 800.0 }";
 fn gradient_is_gamma_h_transpose_f() {
     let mut h = Harness::<Contact>::new(PARAMS, &setup(7, 9)).unwrap();
     let n = [0.0, 0.6, 0.8];
-    let c1 = PsContact { link: 5, taxels: 4, point: [0.1, 0.2, 0.3], normal: n, force: 1000.0 };
-    let c2 = PsContact { link: 8, taxels: 2, point: [0.0, 0.0, 0.5], normal: [1.0, 0.0, 0.0], force: 600.0 };
+    let c1 = PsContact {
+        link: 5,
+        taxels: 4,
+        point: [0.1, 0.2, 0.3],
+        normal: n,
+        force: 1000.0,
+    };
+    let c2 = PsContact {
+        link: 8,
+        taxels: 2,
+        point: [0.0, 0.0, 0.5],
+        normal: [1.0, 0.0, 0.0],
+        force: 600.0,
+    };
     let out = h.update(&world(vec![c1, c2])).unwrap();
     assert_eq!(out.rows, 2);
     let mut j = [0.0; 21];
@@ -41,10 +53,19 @@ fn gradient_is_gamma_h_transpose_f() {
             assert!((out.jacobian[row * 7 + col] - hc).abs() < 1e-12);
             v[col] += 5e-6 * a * c.force * hc;
         }
-        assert!((out.activation[row] - a).abs() < 1e-12, "activation {row}: {}", out.activation[row]);
+        assert!(
+            (out.activation[row] - a).abs() < 1e-12,
+            "activation {row}: {}",
+            out.activation[row]
+        );
     }
     for col in 0..7 {
-        assert!((out.gradient[col] - v[col]).abs() < 1e-15, "col {col}: {} vs {}", out.gradient[col], v[col]);
+        assert!(
+            (out.gradient[col] - v[col]).abs() < 1e-15,
+            "col {col}: {} vs {}",
+            out.gradient[col],
+            v[col]
+        );
     }
     assert!((out.residual - (1000.0f64.powi(2) + 600.0f64.powi(2))).abs() < 1e-9);
 }
@@ -52,7 +73,13 @@ fn gradient_is_gamma_h_transpose_f() {
 #[test]
 fn below_threshold_contributes_nothing() {
     let mut h = Harness::<Contact>::new(PARAMS, &setup(7, 9)).unwrap();
-    let c = PsContact { link: 5, taxels: 1, point: [0.0; 3], normal: [0.0, 0.0, 1.0], force: 300.0 };
+    let c = PsContact {
+        link: 5,
+        taxels: 1,
+        point: [0.0; 3],
+        normal: [0.0, 0.0, 1.0],
+        force: 300.0,
+    };
     let out = h.update(&world(vec![c])).unwrap();
     assert_eq!(out.rows, 1);
     assert_eq!(out.activation[0], 0.0);
@@ -70,11 +97,22 @@ fn no_contacts_no_rows() {
 #[test]
 fn bad_params_are_refused() {
     for (params, needle) in [
-        ("gain = -1.0\nactivation = { on = 400.0, full = 800.0 }", "gain"),
-        ("gain = 1e-6\nactivation = { on = 800.0, full = 400.0 }", "on < full"),
-        ("gain = 1e-6\nactivation = { on = 400.0, full = 800.0 }\ngian = 3", "gian"),
+        (
+            "gain = -1.0\nactivation = { on = 400.0, full = 800.0 }",
+            "gain",
+        ),
+        (
+            "gain = 1e-6\nactivation = { on = 800.0, full = 400.0 }",
+            "on < full",
+        ),
+        (
+            "gain = 1e-6\nactivation = { on = 400.0, full = 800.0 }\ngian = 3",
+            "gian",
+        ),
     ] {
-        let err = Harness::<Contact>::new(params, &setup(7, 9)).err().expect(params);
+        let err = Harness::<Contact>::new(params, &setup(7, 9))
+            .err()
+            .expect(params);
         assert!(err.to_string().contains(needle), "{err}");
     }
 }

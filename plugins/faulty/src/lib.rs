@@ -32,14 +32,27 @@ pub struct Faulty {
     cycles: u64,
 }
 
-const FAULTS: &[&str] = &["none", "panic", "nan", "inf_jacobian", "too_many_rows", "error", "stall", "panic_in_new"];
+const FAULTS: &[&str] = &[
+    "none",
+    "panic",
+    "nan",
+    "inf_jacobian",
+    "too_many_rows",
+    "error",
+    "stall",
+    "panic_in_new",
+];
 
 impl Task for Faulty {
     type Params = Params;
 
     fn new(params: Params, _setup: &Setup) -> Result<Self, TaskError> {
         if !FAULTS.contains(&params.fault.as_str()) {
-            return Err(TaskError::msg(format!("unknown fault `{}` (one of {})", params.fault, FAULTS.join(", "))));
+            return Err(TaskError::msg(format!(
+                "unknown fault `{}` (one of {})",
+                params.fault,
+                FAULTS.join(", ")
+            )));
         }
         if params.fault == "panic_in_new" {
             panic!("faulty: injected panic in new");
@@ -48,7 +61,14 @@ impl Task for Faulty {
     }
 
     fn shape(&self) -> Shape {
-        Shape { max_rows: 1, form: if self.params.gradient { Form::Gradient } else { Form::Reference } }
+        Shape {
+            max_rows: 1,
+            form: if self.params.gradient {
+                Form::Gradient
+            } else {
+                Form::Reference
+            },
+        }
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {

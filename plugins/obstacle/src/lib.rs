@@ -48,20 +48,32 @@ impl Task for Obstacle {
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
         if !(params.gain.is_finite() && params.gain > 0.0) {
-            return Err(TaskError::msg(format!("gain must be finite and > 0, got {}", params.gain)));
+            return Err(TaskError::msg(format!(
+                "gain must be finite and > 0, got {}",
+                params.gain
+            )));
         }
         let a = params.activation;
         if !(a.full.is_finite() && a.off.is_finite() && a.full >= 0.0 && a.off > a.full) {
-            return Err(TaskError::msg(format!("activation needs 0 <= full < off, got full = {}, off = {}", a.full, a.off)));
+            return Err(TaskError::msg(format!(
+                "activation needs 0 <= full < off, got full = {}, off = {}",
+                a.full, a.off
+            )));
         }
         if params.max_obstacles == 0 {
             return Err(TaskError::new("max_obstacles must be at least 1"));
         }
-        Ok(Obstacle { jac: vec![0.0; 3 * setup.dof], params })
+        Ok(Obstacle {
+            jac: vec![0.0; 3 * setup.dof],
+            params,
+        })
     }
 
     fn shape(&self) -> Shape {
-        Shape { max_rows: self.params.max_obstacles, form: Form::Reference }
+        Shape {
+            max_rows: self.params.max_obstacles,
+            form: Form::Reference,
+        }
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -83,10 +95,13 @@ impl Task for Obstacle {
             ctx.point_jacobian(o.sensor_link as usize, o.sensor_position, &mut self.jac)?;
             let row = out.jacobian_row(rows);
             for (col, h) in row.iter_mut().enumerate() {
-                *h = nd[0] * self.jac[col] + nd[1] * self.jac[n + col] + nd[2] * self.jac[2 * n + col];
+                *h = nd[0] * self.jac[col]
+                    + nd[1] * self.jac[n + col]
+                    + nd[2] * self.jac[2 * n + col];
             }
             out.reference()[rows] = -self.params.gain * d;
-            out.activation()[rows] = activation::dec(self.params.activation.full, self.params.activation.off, d);
+            out.activation()[rows] =
+                activation::dec(self.params.activation.full, self.params.activation.off, d);
             rows += 1;
         }
         out.set_rows(rows);
@@ -95,4 +110,8 @@ impl Task for Obstacle {
     }
 }
 
-priostack_sdk::export_task!(Obstacle, name = "obstacle", version = env!("CARGO_PKG_VERSION"));
+priostack_sdk::export_task!(
+    Obstacle,
+    name = "obstacle",
+    version = env!("CARGO_PKG_VERSION")
+);

@@ -88,19 +88,24 @@ fn load_waypoints(spec: &Waypoints, setup: &Setup) -> Result<Vec<[f64; 3]>, Task
     let path = setup.resolve(file);
     let text = std::fs::read_to_string(&path)
         .map_err(|e| TaskError::msg(format!("waypoints: cannot read {}: {e}", path.display())))?;
-    let doc: toml::Table =
-        toml::from_str(&text).map_err(|e| TaskError::msg(format!("waypoints: {}: {e}", path.display())))?;
+    let doc: toml::Table = toml::from_str(&text)
+        .map_err(|e| TaskError::msg(format!("waypoints: {}: {e}", path.display())))?;
     let mut value = toml::Value::Table(doc);
     for part in key.split('.') {
         value = value
             .as_table()
             .and_then(|t| t.get(part))
             .cloned()
-            .ok_or_else(|| TaskError::msg(format!("waypoints: {} has no key `{key}`", path.display())))?;
+            .ok_or_else(|| {
+                TaskError::msg(format!("waypoints: {} has no key `{key}`", path.display()))
+            })?;
     }
-    let items = value
-        .as_array()
-        .ok_or_else(|| TaskError::msg(format!("waypoints: `{key}` in {} is not an array", path.display())))?;
+    let items = value.as_array().ok_or_else(|| {
+        TaskError::msg(format!(
+            "waypoints: `{key}` in {} is not an array",
+            path.display()
+        ))
+    })?;
     let point = |v: &toml::Value| -> Option<[f64; 3]> {
         let arr = match v {
             toml::Value::Array(a) => a,
@@ -132,7 +137,9 @@ impl Trajectory {
     /// Reference position and velocity at time `t`.
     fn reference(&self, t: f64) -> ([f64; 3], [f64; 3]) {
         let target = self.path[(self.segment + 1).min(self.path.len() - 1)];
-        let Phase::Moving { t0 } = self.phase else { return (target, [0.0; 3]) };
+        let Phase::Moving { t0 } = self.phase else {
+            return (target, [0.0; 3]);
+        };
         let from = self.path[self.segment];
         let length = dist(&from, &target);
         if length < 1e-12 {
@@ -164,19 +171,31 @@ impl Task for Trajectory {
     type Params = Params;
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
-        for (name, v) in [("gain", params.gain), ("peak_velocity", params.peak_velocity), ("reach_tolerance", params.reach_tolerance)] {
+        for (name, v) in [
+            ("gain", params.gain),
+            ("peak_velocity", params.peak_velocity),
+            ("reach_tolerance", params.reach_tolerance),
+        ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(TaskError::msg(format!("{name} must be finite and > 0, got {v}")));
+                return Err(TaskError::msg(format!(
+                    "{name} must be finite and > 0, got {v}"
+                )));
             }
         }
         if !(params.dwell.is_finite() && params.dwell >= 0.0) {
-            return Err(TaskError::msg(format!("dwell must be finite and >= 0, got {}", params.dwell)));
+            return Err(TaskError::msg(format!(
+                "dwell must be finite and >= 0, got {}",
+                params.dwell
+            )));
         }
         let link = match &params.link {
             None => setup.tip_link,
-            Some(name) => setup
-                .link(name)
-                .ok_or_else(|| TaskError::msg(format!("link `{name}` is not in the robot (links: {})", setup.link_names.join(", "))))?,
+            Some(name) => setup.link(name).ok_or_else(|| {
+                TaskError::msg(format!(
+                    "link `{name}` is not in the robot (links: {})",
+                    setup.link_names.join(", ")
+                ))
+            })?,
         };
         let waypoints = load_waypoints(&params.waypoints, setup)?;
         if waypoints.is_empty() {
@@ -191,16 +210,29 @@ impl Task for Trajectory {
         if params.return_to_start {
             path.push([0.0; 3]);
         }
-        Ok(Trajectory { params, link, path, segment: 0, phase: Phase::Holding, started: false, jac: vec![0.0; 3 * setup.dof] })
+        Ok(Trajectory {
+            params,
+            link,
+            path,
+            segment: 0,
+            phase: Phase::Holding,
+            started: false,
+            jac: vec![0.0; 3 * setup.dof],
+        })
     }
 
     fn shape(&self) -> Shape {
-        Shape { max_rows: 3, form: Form::Reference }
+        Shape {
+            max_rows: 3,
+            form: Form::Reference,
+        }
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
         let t = ctx.time();
-        let x_e = ctx.link_position(self.link).ok_or(TaskError::new("tracked link has no frame"))?;
+        let x_e = ctx
+            .link_position(self.link)
+            .ok_or(TaskError::new("tracked link has no frame"))?;
         if !self.started {
             self.path[0] = x_e;
             if self.params.return_to_start {
@@ -216,13 +248,17 @@ impl Task for Trajectory {
         let (x_ref, _) = self.reference(t);
         let e_norm = dist(&x_e, &x_ref);
         match self.phase {
-            Phase::Moving { t0 } if t - t0 >= self.segment_duration() => self.phase = Phase::Holding,
+            Phase::Moving { t0 } if t - t0 >= self.segment_duration() => {
+                self.phase = Phase::Holding
+            }
             Phase::Holding if e_norm <= self.params.reach_tolerance => {
                 flags |= PS_FLAG_MILESTONE;
                 if self.segment + 2 >= self.path.len() {
                     self.phase = Phase::Done;
                 } else {
-                    self.phase = Phase::Dwelling { until: t + self.params.dwell };
+                    self.phase = Phase::Dwelling {
+                        until: t + self.params.dwell,
+                    };
                 }
             }
             Phase::Dwelling { until } if t >= until => {
@@ -239,7 +275,8 @@ impl Task for Trajectory {
         let n = ctx.dof();
         let mut e2 = 0.0;
         for r in 0..3 {
-            out.jacobian_row(r).copy_from_slice(&self.jac[r * n..(r + 1) * n]);
+            out.jacobian_row(r)
+                .copy_from_slice(&self.jac[r * n..(r + 1) * n]);
             let e = x_e[r] - x_ref[r];
             e2 += e * e;
             out.reference()[r] = -self.params.gain * e + v_ref[r];
@@ -260,4 +297,8 @@ impl Task for Trajectory {
     }
 }
 
-priostack_sdk::export_task!(Trajectory, name = "trajectory", version = env!("CARGO_PKG_VERSION"));
+priostack_sdk::export_task!(
+    Trajectory,
+    name = "trajectory",
+    version = env!("CARGO_PKG_VERSION")
+);

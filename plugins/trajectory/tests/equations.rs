@@ -32,23 +32,40 @@ fn follows_the_cosine_profile_with_feedback() {
     // Mid-segment the reference is at 0.05 m moving at the peak speed; with the
     // tip lagging 1 cm behind, ẋ = −γ_e e + ẋ* = 2·0.01 + 0.02.
     let out = h.update(&world_at(t_seg / 2.0, [0.04, 0.0, 0.0])).unwrap();
-    assert!((out.reference[0] - (2.0 * 0.01 + 0.02)).abs() < 1e-9, "{:?}", out.reference);
+    assert!(
+        (out.reference[0] - (2.0 * 0.01 + 0.02)).abs() < 1e-9,
+        "{:?}",
+        out.reference
+    );
     assert!((out.residual - 0.01).abs() < 1e-9);
     assert_eq!(&out.jacobian[..7], &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     // After the segment's time the reference holds the waypoint.
     let out = h.update(&world_at(t_seg + 0.1, [0.05, 0.0, 0.0])).unwrap();
     assert!((out.reference[0] - 2.0 * 0.05).abs() < 1e-9);
-    assert_eq!(out.flags & PS_FLAG_MILESTONE, 0, "not yet reached: ‖e‖ = 0.05");
+    assert_eq!(
+        out.flags & PS_FLAG_MILESTONE,
+        0,
+        "not yet reached: ‖e‖ = 0.05"
+    );
     // Within tolerance: milestone, then dwell, then back towards S.
     let out = h.update(&world_at(t_seg + 0.2, [0.09, 0.0, 0.0])).unwrap();
     assert_ne!(out.flags & PS_FLAG_MILESTONE, 0);
     assert_eq!(out.flags & PS_FLAG_DONE, 0);
     let t1 = t_seg + 0.2 + 0.5;
     h.update(&world_at(t1, [0.1, 0.0, 0.0])).unwrap(); // starts the return segment
-    let out = h.update(&world_at(t1 + t_seg / 2.0, [0.05, 0.0, 0.0])).unwrap();
-    assert!((out.reference[0] + 0.02).abs() < 1e-9, "moving back at peak speed: {:?}", out.reference);
-    h.update(&world_at(t1 + t_seg + 0.01, [0.001, 0.0, 0.0])).unwrap();
-    let out = h.update(&world_at(t1 + t_seg + 0.02, [0.001, 0.0, 0.0])).unwrap();
+    let out = h
+        .update(&world_at(t1 + t_seg / 2.0, [0.05, 0.0, 0.0]))
+        .unwrap();
+    assert!(
+        (out.reference[0] + 0.02).abs() < 1e-9,
+        "moving back at peak speed: {:?}",
+        out.reference
+    );
+    h.update(&world_at(t1 + t_seg + 0.01, [0.001, 0.0, 0.0]))
+        .unwrap();
+    let out = h
+        .update(&world_at(t1 + t_seg + 0.02, [0.001, 0.0, 0.0]))
+        .unwrap();
     assert_ne!(out.flags & PS_FLAG_DONE, 0, "back at S: done");
 }
 
@@ -56,7 +73,11 @@ fn follows_the_cosine_profile_with_feedback() {
 fn waypoints_from_a_file() {
     let dir = std::env::temp_dir().join(format!("priostack-traj-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("scene.toml"), "[[waypoints]]\nname = \"A\"\nposition = [0.5, 0.0, 0.3]\n").unwrap();
+    std::fs::write(
+        dir.join("scene.toml"),
+        "[[waypoints]]\nname = \"A\"\nposition = [0.5, 0.0, 0.3]\n",
+    )
+    .unwrap();
     let mut s = setup(7, 3);
     s.stack_path = dir.join("stack.toml");
     let params = "gain = 2.0\npeak_velocity = 0.02\nreach_tolerance = 0.02\nwaypoints = \"scene.toml#waypoints\"";
@@ -64,7 +85,11 @@ fn waypoints_from_a_file() {
     h.update(&world_at(0.0, [0.5, 0.0, 0.0])).unwrap();
     // Reference heads along +z towards A.
     let out = h.update(&world_at(1.0, [0.5, 0.0, 0.0])).unwrap();
-    assert!(out.reference[2] > 0.0 && out.reference[0].abs() < 1e-12, "{:?}", out.reference);
+    assert!(
+        out.reference[2] > 0.0 && out.reference[0].abs() < 1e-12,
+        "{:?}",
+        out.reference
+    );
     let bad = "gain = 2.0\npeak_velocity = 0.02\nreach_tolerance = 0.02\nwaypoints = \"scene.toml#nothing\"";
     let err = Harness::<Trajectory>::new(bad, &s).err().unwrap();
     assert!(err.to_string().contains("nothing"), "{err}");

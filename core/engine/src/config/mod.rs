@@ -43,9 +43,9 @@ pub const DEFAULT_TOF_MIN_POINTS: u32 = 3;
 /// Default ToF `perception.*.self_filter_margin` (m) added to the link capsules.
 pub const DEFAULT_SELF_FILTER_MARGIN: f64 = 0.02;
 /// Default `composer.damping` (λ of the singular-value-oriented regularisation).
-pub const DEFAULT_DAMPING: f64 = 1e-4;
+pub const DEFAULT_DAMPING: f64 = 0.01;
 /// Default `composer.sigma_threshold`.
-pub const DEFAULT_SIGMA_THRESHOLD: f64 = 1e-2;
+pub const DEFAULT_SIGMA_THRESHOLD: f64 = 0.05;
 /// Default `limits.joint_limit_margin` (rad).
 pub const DEFAULT_JOINT_LIMIT_MARGIN: f64 = 0.1;
 /// Default `limits.joint_limit_gain`.

@@ -2,11 +2,16 @@
 //! plugins, and every buffer the cycle will use, sized once here.
 
 use super::{InputState, Perception, Runtime, Status, TaskReport, TaskSlot};
-use crate::compose::{Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_limits};
+use crate::compose::{
+    Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_limits,
+};
 use crate::config::{InputKind, Location, PerceptionSection, PluginRef, Projector, Stack};
-use crate::host::{CreateArgs, CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path};
+use crate::host::{
+    CreateArgs, CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path,
+};
 use crate::perception::{
-    CalibrationError, ContactExtractor, ObstacleExtractor, SkinCalibration, SkinParams, TofCalibration, TofParams,
+    CalibrationError, ContactExtractor, ObstacleExtractor, SkinCalibration, SkinParams,
+    TofCalibration, TofParams,
 };
 use crate::robot::{Kinematics, RobotError, RobotModel};
 use priostack_abi::PsFrame;
@@ -67,7 +72,11 @@ pub enum BuildError {
 fn acceleration_limits(stack: &Stack, model: &RobotModel) -> Result<Vec<f64>, String> {
     if let Some(q) = &stack.robot.qdd_max {
         if q.len() != model.dof() {
-            return Err(format!("qdd_max has {} entries but the chain has {} joints", q.len(), model.dof()));
+            return Err(format!(
+                "qdd_max has {} entries but the chain has {} joints",
+                q.len(),
+                model.dof()
+            ));
         }
         return Ok(q.clone());
     }
@@ -84,43 +93,72 @@ fn acceleration_limits(stack: &Stack, model: &RobotModel) -> Result<Vec<f64>, St
 
 pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
     let robot_loc = stack.location(&stack.robot.span);
-    let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip).map_err(|source| {
-        let loc = match &source {
-            RobotError::UnknownLink { role, .. } if *role == "base" => stack.location(&stack.robot.base_span),
-            RobotError::UnknownLink { .. } => stack.location(&stack.robot.tip_span),
-            _ => robot_loc.clone(),
-        };
-        BuildError::Robot { loc, source }
-    })?;
+    let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip)
+        .map_err(|source| {
+            let loc = match &source {
+                RobotError::UnknownLink { role, .. } if *role == "base" => {
+                    stack.location(&stack.robot.base_span)
+                }
+                RobotError::UnknownLink { .. } => stack.location(&stack.robot.tip_span),
+                _ => robot_loc.clone(),
+            };
+            BuildError::Robot { loc, source }
+        })?;
     let n = model.dof();
     let kin = Kinematics::new(&model);
     let dt = 1.0 / stack.robot.rate_hz;
 
     let limits = model.limits();
-    let qdd_max = acceleration_limits(&stack, &model).map_err(|message| BuildError::Limits { loc: robot_loc.clone(), message })?;
+    let qdd_max = acceleration_limits(&stack, &model).map_err(|message| BuildError::Limits {
+        loc: robot_loc.clone(),
+        message,
+    })?;
     let jl = JointLimitsConfig {
         q_min: limits.q_min.clone(),
         q_max: limits.q_max.clone(),
-        qd_max: limits.qd_max.iter().map(|v| v * stack.limits.velocity_scale).collect(),
+        qd_max: limits
+            .qd_max
+            .iter()
+            .map(|v| v * stack.limits.velocity_scale)
+            .collect(),
         qdd_max,
         margin: stack.limits.joint_limit_margin,
         gain: stack.limits.joint_limit_gain,
     };
-    let saturator =
-        Saturator::try_new(jl, dt).map_err(|e| BuildError::Limits { loc: robot_loc.clone(), message: e.to_string() })?;
+    let saturator = Saturator::try_new(jl, dt).map_err(|e| BuildError::Limits {
+        loc: robot_loc.clone(),
+        message: e.to_string(),
+    })?;
 
     let link_index = |name: &str| model.link_index(name);
     let mut inputs = Vec::with_capacity(stack.inputs.len());
     let mut input_ids = HashMap::new();
     for (name, section) in &stack.inputs {
         let loc = stack.location(&section.span);
-        let calib_err = |source| BuildError::Calibration { loc: loc.clone(), input: name.clone(), source };
-        let perception = match (section.kind, section.calibration.as_ref(), stack.perception.get(name)) {
+        let calib_err = |source| BuildError::Calibration {
+            loc: loc.clone(),
+            input: name.clone(),
+            source,
+        };
+        let perception = match (
+            section.kind,
+            section.calibration.as_ref(),
+            stack.perception.get(name),
+        ) {
             (InputKind::Tactile, Some(path), Some(PerceptionSection::Tactile(p))) => {
                 let calib = SkinCalibration::load(path, &link_index).map_err(calib_err)?;
-                let extractor = ContactExtractor::new(&calib, SkinParams { threshold: p.threshold, min_taxels: p.min_taxels as usize });
+                let extractor = ContactExtractor::new(
+                    &calib,
+                    SkinParams {
+                        threshold: p.threshold,
+                        min_taxels: p.min_taxels as usize,
+                    },
+                );
                 let contacts = extractor.new_output();
-                Perception::Skin { extractor, contacts }
+                Perception::Skin {
+                    extractor,
+                    contacts,
+                }
             }
             (InputKind::Tof, Some(path), Some(PerceptionSection::Tof(p))) => {
                 let calib = TofCalibration::load(path, &link_index).map_err(calib_err)?;
@@ -134,7 +172,10 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
                     },
                 );
                 let obstacles = extractor.new_output();
-                Perception::Tof { extractor, obstacles }
+                Perception::Tof {
+                    extractor,
+                    obstacles,
+                }
             }
             _ => Perception::None,
         };
@@ -157,7 +198,11 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
     let mut max_rows = n; // the joint-limit level has one row per joint
     for task in &stack.tasks {
         let plugin_loc = stack.location(&task.plugin_span);
-        let plugin_err = |source| BuildError::Plugin { loc: plugin_loc.clone(), task: task.name.clone(), source };
+        let plugin_err = |source| BuildError::Plugin {
+            loc: plugin_loc.clone(),
+            task: task.name.clone(),
+            source,
+        };
         let path = match &task.plugin {
             PluginRef::Path(p) => p.clone(),
             PluginRef::Name(name) => find_plugin(name, &dirs).map_err(plugin_err)?,
@@ -191,15 +236,20 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
                 params: Some(&params),
             },
         )
-        .map_err(|source| BuildError::Create { loc: stack.location(&task.span), source })?;
+        .map_err(|source| BuildError::Create {
+            loc: stack.location(&task.span),
+            source,
+        })?;
         let m = instance.max_rows();
         max_rows = max_rows.max(m);
         let uses: Vec<usize> = task.uses.iter().map(|u| input_ids[u]).collect();
-        let (contact_cap, obstacle_cap) = uses.iter().fold((0, 0), |(c, o), &u| match &inputs[u].perception {
-            Perception::Skin { contacts, .. } => (c + contacts.capacity(), o),
-            Perception::Tof { obstacles, .. } => (c, o + obstacles.capacity()),
-            Perception::None => (c, o),
-        });
+        let (contact_cap, obstacle_cap) =
+            uses.iter()
+                .fold((0, 0), |(c, o), &u| match &inputs[u].perception {
+                    Perception::Skin { contacts, .. } => (c + contacts.capacity(), o),
+                    Perception::Tof { obstacles, .. } => (c, o + obstacles.capacity()),
+                    Perception::None => (c, o),
+                });
         tasks.push(TaskSlot {
             name: task.name.clone(),
             form: instance.form(),

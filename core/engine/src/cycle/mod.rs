@@ -26,8 +26,8 @@ use crate::host::{TaskForm, TaskInstance};
 use crate::perception::{ContactExtractor, ObstacleExtractor, TactileFrameRef, TofFrameRef};
 use crate::robot::{Kinematics, RobotModel};
 use priostack_abi::{
-    PS_ERR, PS_OK, PsBytes, PsContact, PsContext, PsFrame, PsInput, PsMatrixMut, PsObstacle, PsSlice,
-    PsSliceMut, PsStatus, PsStr, PsTaskOutput,
+    PS_ERR, PS_OK, PsBytes, PsContact, PsContext, PsFrame, PsInput, PsMatrixMut, PsObstacle,
+    PsSlice, PsSliceMut, PsStatus, PsStr, PsTaskOutput,
 };
 use std::ffi::c_void;
 use std::time::Instant;
@@ -187,8 +187,14 @@ pub enum CycleError {
 
 enum Perception {
     None,
-    Skin { extractor: ContactExtractor, contacts: Vec<PsContact> },
-    Tof { extractor: ObstacleExtractor, obstacles: Vec<PsObstacle> },
+    Skin {
+        extractor: ContactExtractor,
+        contacts: Vec<PsContact>,
+    },
+    Tof {
+        extractor: ObstacleExtractor,
+        obstacles: Vec<PsObstacle>,
+    },
 }
 
 struct InputState {
@@ -226,22 +232,43 @@ struct JacobianHost<'a> {
     kin: &'a Kinematics,
 }
 
-unsafe extern "C" fn jacobian_service(host: *const c_void, link: u32, point: *const f64, out: PsMatrixMut) -> PsStatus {
+unsafe extern "C" fn jacobian_service(
+    host: *const c_void,
+    link: u32,
+    point: *const f64,
+    out: PsMatrixMut,
+) -> PsStatus {
     if host.is_null() || point.is_null() || out.ptr.is_null() {
         return PS_ERR;
     }
     // SAFETY: `host` is the JacobianHost the runtime put in this cycle's
     // context; `point` has 3 values (ABI contract).
-    let (h, p) = unsafe { (&*host.cast::<JacobianHost<'_>>(), [*point, *point.add(1), *point.add(2)]) };
+    let (h, p) = unsafe {
+        (
+            &*host.cast::<JacobianHost<'_>>(),
+            [*point, *point.add(1), *point.add(2)],
+        )
+    };
     let n = h.model.dof();
     let link = link as usize;
-    if link >= h.model.link_names().len() || out.rows < 3 || out.cols != n || !p.iter().all(|v| v.is_finite()) {
+    if link >= h.model.link_names().len()
+        || out.rows < 3
+        || out.cols != n
+        || !p.iter().all(|v| v.is_finite())
+    {
         return PS_ERR;
     }
     let len = 2 * out.row_stride + n.saturating_sub(1) * out.col_stride + 1;
     // SAFETY: the plugin promises `out` covers 3 × n elements with its strides.
     let buf = unsafe { std::slice::from_raw_parts_mut(out.ptr, len) };
-    h.kin.point_jacobian(h.model, link, &nalgebra::Vector3::new(p[0], p[1], p[2]), buf, out.row_stride, out.col_stride);
+    h.kin.point_jacobian(
+        h.model,
+        link,
+        &nalgebra::Vector3::new(p[0], p[1], p[2]),
+        buf,
+        out.row_stride,
+        out.col_stride,
+    );
     PS_OK
 }
 
@@ -303,7 +330,9 @@ impl Runtime {
     }
     /// Plugin name and version of each task.
     pub fn task_plugins(&self) -> impl Iterator<Item = (&str, &str)> {
-        self.tasks.iter().map(|t| (t.instance.plugin().name(), t.instance.plugin().version()))
+        self.tasks
+            .iter()
+            .map(|t| (t.instance.plugin().name(), t.instance.plugin().version()))
     }
     /// Per-task reports of the last cycle, in priority order.
     pub fn task_reports(&self) -> impl Iterator<Item = &TaskReport> {
@@ -377,25 +406,48 @@ impl Runtime {
         let task = |i: usize| {
             self.tasks.get(i).map_or_else(
                 || format!("task #{i}"),
-                |t| format!("task `{}` (plugin {} {})", t.name, t.instance.plugin().name(), t.instance.plugin().version()),
+                |t| {
+                    format!(
+                        "task `{}` (plugin {} {})",
+                        t.name,
+                        t.instance.plugin().name(),
+                        t.instance.plugin().version()
+                    )
+                },
             )
         };
-        let input = |i: usize| self.inputs.get(i).map_or_else(|| format!("input #{i}"), |s| format!("input `{}`", s.name));
+        let input = |i: usize| {
+            self.inputs
+                .get(i)
+                .map_or_else(|| format!("input #{i}"), |s| format!("input `{}`", s.name))
+        };
         match *fault {
             Fault::TaskError { task: t, status } => {
-                let kind = if status == priostack_abi::PS_ERR_PANIC { "panicked" } else { "failed" };
+                let kind = if status == priostack_abi::PS_ERR_PANIC {
+                    "panicked"
+                } else {
+                    "failed"
+                };
                 format!("{}: update {kind} (status {status})", task(t))
             }
-            Fault::TaskOutput { task: t, what } => format!("{}: output rejected: {what:?}", task(t)),
+            Fault::TaskOutput { task: t, what } => {
+                format!("{}: output rejected: {what:?}", task(t))
+            }
             Fault::StaleInput { input: i, age } => {
                 let max = self.inputs.get(i).map_or(0.0, |s| s.max_age * 1e3);
                 if age.is_finite() {
-                    format!("{}: stale ({:.0} ms old, max_age_ms = {max:.0})", input(i), age * 1e3)
+                    format!(
+                        "{}: stale ({:.0} ms old, max_age_ms = {max:.0})",
+                        input(i),
+                        age * 1e3
+                    )
                 } else {
                     format!("{}: no sample received (max_age_ms = {max:.0})", input(i))
                 }
             }
-            Fault::RejectedSample { input: i, why } => format!("{}: sample refused: {why:?}", input(i)),
+            Fault::RejectedSample { input: i, why } => {
+                format!("{}: sample refused: {why:?}", input(i))
+            }
             Fault::BadState => "joint state not finite or of the wrong length".into(),
             Fault::BadCommand => "composed command not finite".into(),
             Fault::Requested => "stop requested".into(),
@@ -431,10 +483,18 @@ impl Runtime {
     /// One control cycle at `time` (seconds) with measured joint positions `q`
     /// and the latest sample of every input (in [`Runtime::input_names`]
     /// order; `None` = nothing received yet). Returns the command to send.
-    pub fn step(&mut self, time: f64, q: &[f64], samples: &[Option<InputSample<'_>>]) -> Result<&[f64], CycleError> {
+    pub fn step(
+        &mut self,
+        time: f64,
+        q: &[f64],
+        samples: &[Option<InputSample<'_>>],
+    ) -> Result<&[f64], CycleError> {
         let started = Instant::now();
         if samples.len() != self.inputs.len() {
-            return Err(CycleError::SampleCount { expected: self.inputs.len(), got: samples.len() });
+            return Err(CycleError::SampleCount {
+                expected: self.inputs.len(),
+                got: samples.len(),
+            });
         }
         self.cycle += 1;
         self.time = time;
@@ -478,13 +538,17 @@ impl Runtime {
             {
                 let refused = if input.last_sequence.is_some_and(|last| s.sequence < last) {
                     Some(SampleFault::OutOfOrder)
-                } else if !s.stamp.is_finite() || s.stamp < input.last_stamp || s.stamp > time + 1e-9 {
+                } else if !s.stamp.is_finite()
+                    || s.stamp < input.last_stamp
+                    || s.stamp > time + 1e-9
+                {
                     Some(SampleFault::BadStamp)
                 } else {
                     None
                 };
                 let refused = refused.or_else(|| {
-                    process_sample(&mut input.perception, input.kind, s, &self.kin, &self.model).err()
+                    process_sample(&mut input.perception, input.kind, s, &self.kin, &self.model)
+                        .err()
                 });
                 match refused {
                     None => {
@@ -501,9 +565,17 @@ impl Runtime {
                     }
                 }
             }
-            let age = if input.last_sequence.is_some() { time - input.last_stamp } else { f64::INFINITY };
+            let age = if input.last_sequence.is_some() {
+                time - input.last_stamp
+            } else {
+                f64::INFINITY
+            };
             // Before the first sample, give the input max_age from the start.
-            let stale = if input.last_sequence.is_some() { age > input.max_age } else { time - start > input.max_age };
+            let stale = if input.last_sequence.is_some() {
+                age > input.max_age
+            } else {
+                time - start > input.max_age
+            };
             input.stale = stale;
             if stale {
                 any_stale = true;
@@ -523,7 +595,10 @@ impl Runtime {
 
     fn run_tasks(&mut self, time: f64, q: &[f64], samples: &[Option<InputSample<'_>>]) {
         let n = self.model.dof();
-        let jac_host = JacobianHost { model: &self.model, kin: &self.kin };
+        let jac_host = JacobianHost {
+            model: &self.model,
+            kin: &self.kin,
+        };
         let qd = self.saturator.last();
         let mut stop = None;
         for (ti, slot) in self.tasks.iter_mut().enumerate() {
@@ -533,7 +608,10 @@ impl Runtime {
                 continue;
             }
             // A task whose input is stale with drop_task sits out while stale.
-            let blocked = slot.uses.iter().any(|&u| self.inputs[u].stale && self.inputs[u].on_stale == OnStale::DropTask);
+            let blocked = slot
+                .uses
+                .iter()
+                .any(|&u| self.inputs[u].stale && self.inputs[u].on_stale == OnStale::DropTask);
             if blocked {
                 continue;
             }
@@ -544,7 +622,9 @@ impl Runtime {
                 let input = &self.inputs[u];
                 match &input.perception {
                     Perception::Skin { contacts, .. } => slot.contacts.extend_from_slice(contacts),
-                    Perception::Tof { obstacles, .. } => slot.obstacles.extend_from_slice(obstacles),
+                    Perception::Tof { obstacles, .. } => {
+                        slot.obstacles.extend_from_slice(obstacles)
+                    }
                     Perception::None => {}
                 }
                 let (bytes, sequence) = match samples[u] {
@@ -557,7 +637,10 @@ impl Runtime {
                     fresh: u32::from(!input.stale),
                     sequence,
                     stamp_ns: (input.last_stamp.max(0.0) * 1e9) as u64,
-                    bytes: PsBytes { ptr: bytes.as_ptr(), len: bytes.len() },
+                    bytes: PsBytes {
+                        ptr: bytes.as_ptr(),
+                        len: bytes.len(),
+                    },
                 });
             }
             let ctx = PsContext {
@@ -565,8 +648,14 @@ impl Runtime {
                 time,
                 dt: self.dt,
                 cycle: self.cycle,
-                q: PsSlice { ptr: q.as_ptr(), len: n },
-                qd: PsSlice { ptr: qd.as_ptr(), len: n },
+                q: PsSlice {
+                    ptr: q.as_ptr(),
+                    len: n,
+                },
+                qd: PsSlice {
+                    ptr: qd.as_ptr(),
+                    len: n,
+                },
                 frames: self.frames.as_ptr(),
                 links: self.frames.len(),
                 jacobian: Some(jacobian_service),
@@ -582,10 +671,25 @@ impl Runtime {
             let mut out = PsTaskOutput {
                 rows: 0,
                 reserved: 0,
-                jacobian: PsMatrixMut { ptr: slot.jacobian.as_mut_ptr(), rows: m, cols: n, row_stride: n, col_stride: 1 },
-                reference: PsSliceMut { ptr: slot.reference.as_mut_ptr(), len: m },
-                gradient: PsSliceMut { ptr: slot.gradient.as_mut_ptr(), len: n },
-                activation: PsSliceMut { ptr: slot.activation.as_mut_ptr(), len: m },
+                jacobian: PsMatrixMut {
+                    ptr: slot.jacobian.as_mut_ptr(),
+                    rows: m,
+                    cols: n,
+                    row_stride: n,
+                    col_stride: 1,
+                },
+                reference: PsSliceMut {
+                    ptr: slot.reference.as_mut_ptr(),
+                    len: m,
+                },
+                gradient: PsSliceMut {
+                    ptr: slot.gradient.as_mut_ptr(),
+                    len: n,
+                },
+                activation: PsSliceMut {
+                    ptr: slot.activation.as_mut_ptr(),
+                    len: m,
+                },
                 residual: 0.0,
                 phase: 0,
                 flags: 0,
@@ -593,7 +697,10 @@ impl Runtime {
             let fault = match slot.instance.update(&ctx, &mut out) {
                 Err(e) => {
                     self.faults.task_errors += 1;
-                    Some(Fault::TaskError { task: ti, status: e.status })
+                    Some(Fault::TaskError {
+                        task: ti,
+                        status: e.status,
+                    })
                 }
                 Ok(()) => match check_output(&out, slot, n) {
                     Err(what) => {
@@ -639,7 +746,12 @@ impl Runtime {
             &mut self.jl_reference,
             &mut self.jl_activation,
         );
-        match self.composer.add(&Level::reference(rows, &self.jl_jacobian, &self.jl_reference, &self.jl_activation)) {
+        match self.composer.add(&Level::reference(
+            rows,
+            &self.jl_jacobian,
+            &self.jl_reference,
+            &self.jl_activation,
+        )) {
             Ok(s) => self.jl_stats = s,
             Err(_) => {
                 self.begin_stop(Fault::BadState);
@@ -653,8 +765,18 @@ impl Runtime {
             }
             let r = slot.report.rows;
             let level = match slot.form {
-                TaskForm::Reference => Level::reference(r, &slot.jacobian[..r * n], &slot.reference[..r], &slot.activation[..r]),
-                TaskForm::Gradient => Level::gradient(r, &slot.jacobian[..r * n], &slot.gradient, &slot.activation[..r]),
+                TaskForm::Reference => Level::reference(
+                    r,
+                    &slot.jacobian[..r * n],
+                    &slot.reference[..r],
+                    &slot.activation[..r],
+                ),
+                TaskForm::Gradient => Level::gradient(
+                    r,
+                    &slot.jacobian[..r * n],
+                    &slot.gradient,
+                    &slot.activation[..r],
+                ),
             };
             match self.composer.add(&level) {
                 Ok(stats) => slot.report.stats = stats,
@@ -662,7 +784,10 @@ impl Runtime {
                     // check_output already refused what the composer would; keep
                     // the robot safe if the two ever disagree.
                     self.faults.bad_outputs += 1;
-                    self.last_fault = Some(Fault::TaskOutput { task: ti, what: OutputFault::NonFiniteReference });
+                    self.last_fault = Some(Fault::TaskOutput {
+                        task: ti,
+                        what: OutputFault::NonFiniteReference,
+                    });
                     self.status = Status::Stopping;
                     self.stop_reason = self.last_fault;
                     self.faults.safe_stops += 1;
@@ -725,11 +850,18 @@ fn sample_bytes<'a>(data: &SampleData<'a>) -> &'a [u8] {
     match *data {
         // SAFETY: any initialised u16 slice is a valid byte slice of twice the
         // length with alignment 1.
-        SampleData::Tactile(raw) => unsafe { std::slice::from_raw_parts(raw.as_ptr().cast::<u8>(), std::mem::size_of_val(raw)) },
+        SampleData::Tactile(raw) => unsafe {
+            std::slice::from_raw_parts(raw.as_ptr().cast::<u8>(), std::mem::size_of_val(raw))
+        },
         // The distances are the payload a task would want; status goes via perception.
         SampleData::Tof { distance_mm, .. } => {
             // SAFETY: as above.
-            unsafe { std::slice::from_raw_parts(distance_mm.as_ptr().cast::<u8>(), std::mem::size_of_val(distance_mm)) }
+            unsafe {
+                std::slice::from_raw_parts(
+                    distance_mm.as_ptr().cast::<u8>(),
+                    std::mem::size_of_val(distance_mm),
+                )
+            }
         }
         SampleData::Bytes(b) => b,
     }
@@ -743,15 +875,42 @@ fn process_sample(
     model: &RobotModel,
 ) -> Result<(), SampleFault> {
     match (perception, sample.data) {
-        (Perception::Skin { extractor, contacts }, SampleData::Tactile(raw)) => extractor
+        (
+            Perception::Skin {
+                extractor,
+                contacts,
+            },
+            SampleData::Tactile(raw),
+        ) => extractor
             .process(TactileFrameRef { raw }, kin.frames(), contacts)
             .map(|_| ())
             .map_err(|_| SampleFault::Malformed),
-        (Perception::Tof { extractor, obstacles }, SampleData::Tof { distance_mm, status }) => extractor
-            .process(TofFrameRef { distance_mm, status }, kin.frames(), model.capsules(), obstacles)
+        (
+            Perception::Tof {
+                extractor,
+                obstacles,
+            },
+            SampleData::Tof {
+                distance_mm,
+                status,
+            },
+        ) => extractor
+            .process(
+                TofFrameRef {
+                    distance_mm,
+                    status,
+                },
+                kin.frames(),
+                model.capsules(),
+                obstacles,
+            )
             .map(|_| ())
             .map_err(|_| SampleFault::Malformed),
-        (Perception::None, SampleData::Bytes(_)) if matches!(kind, InputKind::Bytes | InputKind::JointState) => Ok(()),
+        (Perception::None, SampleData::Bytes(_))
+            if matches!(kind, InputKind::Bytes | InputKind::JointState) =>
+        {
+            Ok(())
+        }
         _ => Err(SampleFault::Malformed),
     }
 }
@@ -771,7 +930,10 @@ fn check_output(out: &PsTaskOutput, slot: &TaskSlot, n: usize) -> Result<(), Out
     if !finite {
         return Err(OutputFault::NonFiniteReference);
     }
-    if !slot.activation[..rows].iter().all(|a| (0.0..=1.0).contains(a)) {
+    if !slot.activation[..rows]
+        .iter()
+        .all(|a| (0.0..=1.0).contains(a))
+    {
         return Err(OutputFault::BadActivation);
     }
     Ok(())

@@ -7,8 +7,8 @@
 //! alive, whatever order the host drops things in.
 
 use priostack_abi::{
-    ABI_MAJOR, ENTRY_SYMBOL, LAYOUT_HASH, PS_FORM_GRADIENT, PS_FORM_REFERENCE, PS_OK, PsContext, PsCreateInfo,
-    PsErrorBuf, PsPluginTable, PsSlice, PsStatus, PsStr, PsTaskOutput, PsTaskShape,
+    ABI_MAJOR, ENTRY_SYMBOL, LAYOUT_HASH, PS_FORM_GRADIENT, PS_FORM_REFERENCE, PS_OK, PsContext,
+    PsCreateInfo, PsErrorBuf, PsPluginTable, PsSlice, PsStatus, PsStr, PsTaskOutput, PsTaskShape,
 };
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
@@ -104,7 +104,11 @@ pub struct Plugin {
 
 impl std::fmt::Debug for Plugin {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Plugin").field("name", &self.name).field("version", &self.version).field("path", &self.path).finish()
+        f.debug_struct("Plugin")
+            .field("name", &self.name)
+            .field("version", &self.version)
+            .field("path", &self.path)
+            .finish()
     }
 }
 
@@ -121,13 +125,17 @@ impl Plugin {
         // SAFETY: loading a library runs its initialisers; priostack plugins are
         // trusted code chosen by the user in the stack file. Nothing else of the
         // library runs before the checks below.
-        let lib = unsafe { libloading::Library::new(&path) }.map_err(|source| LoadError::Open { path: path.clone(), source })?;
+        let lib = unsafe { libloading::Library::new(&path) }.map_err(|source| LoadError::Open {
+            path: path.clone(),
+            source,
+        })?;
         // SAFETY: the entry symbol is a static PsPluginTable (data, not code);
         // we only take its address here.
-        let table_ptr: *const PsPluginTable = match unsafe { lib.get::<*const PsPluginTable>(ENTRY_SYMBOL) } {
-            Ok(sym) => *sym,
-            Err(_) => return Err(LoadError::NotAPlugin { path }),
-        };
+        let table_ptr: *const PsPluginTable =
+            match unsafe { lib.get::<*const PsPluginTable>(ENTRY_SYMBOL) } {
+                Ok(sym) => *sym,
+                Err(_) => return Err(LoadError::NotAPlugin { path }),
+            };
         if table_ptr.is_null() {
             return Err(LoadError::NotAPlugin { path });
         }
@@ -141,14 +149,26 @@ impl Plugin {
             )
         };
         if major != ABI_MAJOR {
-            return Err(LoadError::AbiMajor { path, expected: ABI_MAJOR, found: major });
+            return Err(LoadError::AbiMajor {
+                path,
+                expected: ABI_MAJOR,
+                found: major,
+            });
         }
         let need = std::mem::size_of::<PsPluginTable>();
         if size < need {
-            return Err(LoadError::TableSize { path, expected: need, found: size });
+            return Err(LoadError::TableSize {
+                path,
+                expected: need,
+                found: size,
+            });
         }
         if hash != LAYOUT_HASH {
-            return Err(LoadError::LayoutHash { path, expected: LAYOUT_HASH, found: hash });
+            return Err(LoadError::LayoutHash {
+                path,
+                expected: LAYOUT_HASH,
+                found: hash,
+            });
         }
         // SAFETY: size and layout checked: the table is a complete PsPluginTable.
         let table = unsafe { table_ptr.read() };
@@ -175,7 +195,13 @@ impl Plugin {
         let (Some(name), Some(version)) = (text(table.name), text(table.version)) else {
             return Err(LoadError::BadString { path });
         };
-        Ok(Arc::new(Plugin { table, name, version, path, _lib: lib }))
+        Ok(Arc::new(Plugin {
+            table,
+            name,
+            version,
+            path,
+            _lib: lib,
+        }))
     }
 
     /// Plugin name from its table.
@@ -214,7 +240,10 @@ pub fn search_path(stack_dirs: &[PathBuf]) -> Vec<PathBuf> {
     if let Some(env) = std::env::var_os("PRIOSTACK_PLUGIN_PATH") {
         dirs.extend(std::env::split_paths(&env));
     }
-    if let Some(exe_dir) = std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)) {
+    if let Some(exe_dir) = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+    {
         dirs.push(exe_dir.join("plugins"));
         dirs.push(exe_dir.clone());
         // Test and example binaries live in target/<profile>/{deps,examples};
@@ -240,7 +269,10 @@ pub fn find_plugin(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, LoadError> {
             searched.push(candidate);
         }
     }
-    Err(LoadError::NotFound { name: name.to_owned(), searched })
+    Err(LoadError::NotFound {
+        name: name.to_owned(),
+        searched,
+    })
 }
 
 /// Output form of a task, as reported at creation.
@@ -293,10 +325,16 @@ unsafe extern "C" fn param_f64(params: *const c_void, key: PsStr, out: *mut f64)
     // SAFETY: `params` is the &toml::Value set by TaskInstance::create for the
     // duration of the create call; `key` is the plugin's valid UTF-8 (checked).
     let (value, key) = unsafe {
-        let bytes = if key.len == 0 { &[][..] } else { std::slice::from_raw_parts(key.ptr, key.len) };
+        let bytes = if key.len == 0 {
+            &[][..]
+        } else {
+            std::slice::from_raw_parts(key.ptr, key.len)
+        };
         (&*params.cast::<toml::Value>(), std::str::from_utf8(bytes))
     };
-    let Ok(key) = key else { return priostack_abi::PS_ERR_PARAMS };
+    let Ok(key) = key else {
+        return priostack_abi::PS_ERR_PARAMS;
+    };
     let mut v = value;
     for part in key.split('.') {
         let next = match v {
@@ -381,7 +419,10 @@ impl TaskInstance {
         let joints = strs(args.joint_names);
         let inputs = strs(args.inputs);
         let stack_path = args.stack_path.to_string_lossy();
-        let slice = |s: &[f64]| PsSlice { ptr: s.as_ptr(), len: s.len() };
+        let slice = |s: &[f64]| PsSlice {
+            ptr: s.as_ptr(),
+            len: s.len(),
+        };
         let info = PsCreateInfo {
             struct_size: std::mem::size_of::<PsCreateInfo>(),
             dof: args.dof as u32,
@@ -400,22 +441,37 @@ impl TaskInstance {
             task_index: args.task_index as u32,
             inputs: inputs.len() as u32,
             input_names: inputs.as_ptr(),
-            params: args.params.map_or(&*EMPTY_PARAMS as *const toml::Value, |p| p as *const toml::Value).cast(),
+            params: args
+                .params
+                .map_or(&*EMPTY_PARAMS as *const toml::Value, |p| {
+                    p as *const toml::Value
+                })
+                .cast(),
             param_f64: Some(param_f64),
         };
         let mut shape = PsTaskShape::default();
         let mut instance: *mut c_void = std::ptr::null_mut();
         let mut error = vec![0u8; ERROR_CAPACITY].into_boxed_slice();
         let mut error_len = 0usize;
-        let buf = PsErrorBuf { ptr: error.as_mut_ptr(), cap: error.len(), len: &mut error_len };
+        let buf = PsErrorBuf {
+            ptr: error.as_mut_ptr(),
+            cap: error.len(),
+            len: &mut error_len,
+        };
         let create = plugin.table.create.expect("checked at load");
         // SAFETY: all pointers in `info` borrow data that outlives the call; the
         // out-pointers are valid locals.
         let status = unsafe { create(&info, &mut shape, &mut instance, buf) };
         let label = format!("{} {}", plugin.name, plugin.version);
         if status != PS_OK {
-            let message = String::from_utf8_lossy(&error[..error_len.min(error.len())]).into_owned();
-            return Err(CreateError::Plugin { task: args.task_name.to_owned(), plugin: label, status, message });
+            let message =
+                String::from_utf8_lossy(&error[..error_len.min(error.len())]).into_owned();
+            return Err(CreateError::Plugin {
+                task: args.task_name.to_owned(),
+                plugin: label,
+                status,
+                message,
+            });
         }
         let Some(instance) = NonNull::new(instance) else {
             return Err(CreateError::Shape {
@@ -465,27 +521,51 @@ impl TaskInstance {
     }
 
     /// Run the task for one cycle. Allocation-free.
-    pub fn update(&mut self, ctx: &PsContext, out: &mut PsTaskOutput) -> Result<(), UpdateError<'_>> {
+    pub fn update(
+        &mut self,
+        ctx: &PsContext,
+        out: &mut PsTaskOutput,
+    ) -> Result<(), UpdateError<'_>> {
         self.error_len = 0;
-        let buf = PsErrorBuf { ptr: self.error.as_mut_ptr(), cap: self.error.len(), len: &mut self.error_len };
+        let buf = PsErrorBuf {
+            ptr: self.error.as_mut_ptr(),
+            cap: self.error.len(),
+            len: &mut self.error_len,
+        };
         // SAFETY: the instance is live; ctx and out are valid for the call and
         // sized from this instance's shape by the caller.
         let status = unsafe { (self.update)(self.instance.as_ptr(), ctx, out, buf) };
         if status == PS_OK {
             Ok(())
         } else {
-            Err(UpdateError { status, message: self.message() })
+            Err(UpdateError {
+                status,
+                message: self.message(),
+            })
         }
     }
 
     /// Reset the task's internal state.
     pub fn reset(&mut self) -> Result<(), UpdateError<'_>> {
-        let Some(reset) = self.reset else { return Ok(()) };
+        let Some(reset) = self.reset else {
+            return Ok(());
+        };
         self.error_len = 0;
-        let buf = PsErrorBuf { ptr: self.error.as_mut_ptr(), cap: self.error.len(), len: &mut self.error_len };
+        let buf = PsErrorBuf {
+            ptr: self.error.as_mut_ptr(),
+            cap: self.error.len(),
+            len: &mut self.error_len,
+        };
         // SAFETY: the instance is live.
         let status = unsafe { reset(self.instance.as_ptr(), buf) };
-        if status == PS_OK { Ok(()) } else { Err(UpdateError { status, message: self.message() }) }
+        if status == PS_OK {
+            Ok(())
+        } else {
+            Err(UpdateError {
+                status,
+                message: self.message(),
+            })
+        }
     }
 
     fn message(&self) -> &str {

@@ -6,7 +6,10 @@ use std::process::Command;
 
 /// Repository root.
 pub fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().expect("repo root")
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .expect("repo root")
 }
 
 /// A fresh temporary directory for one test.
@@ -25,9 +28,11 @@ pub fn build_c_posture(dir: &Path, name: &str, defines: &[&str]) -> PathBuf {
     let out = dir.join(format!("lib{name}.so"));
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let mut cmd = Command::new(&cc);
-    cmd.args(["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC"])
-        .arg("-I")
-        .arg(&include);
+    cmd.args([
+        "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC",
+    ])
+    .arg("-I")
+    .arg(&include);
     for d in defines {
         cmd.arg(format!("-D{d}"));
     }
@@ -41,8 +46,18 @@ pub fn build_c_posture(dir: &Path, name: &str, defines: &[&str]) -> PathBuf {
 pub fn plugin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test exe");
     let deps = exe.parent().expect("deps dir");
-    for dir in [deps.to_path_buf(), deps.parent().expect("profile dir").to_path_buf()] {
-        if dir.join(format!("{}contact{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX)).is_file() {
+    for dir in [
+        deps.to_path_buf(),
+        deps.parent().expect("profile dir").to_path_buf(),
+    ] {
+        if dir
+            .join(format!(
+                "{}contact{}",
+                std::env::consts::DLL_PREFIX,
+                std::env::consts::DLL_SUFFIX
+            ))
+            .is_file()
+        {
             return dir;
         }
     }
@@ -51,5 +66,9 @@ pub fn plugin_dir() -> PathBuf {
 
 /// Path of a workspace plugin library by name.
 pub fn plugin(name: &str) -> PathBuf {
-    plugin_dir().join(format!("{}{name}{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX))
+    plugin_dir().join(format!(
+        "{}{name}{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    ))
 }
