@@ -121,9 +121,17 @@ impl Lockstep {
         })
     }
 
-    /// One control period: sample the simulator, run a cycle, apply the
-    /// command. Allocation-free.
+    /// One control period: [`Lockstep::control`] then [`Lockstep::actuate`].
+    /// Allocation-free.
     pub fn step(&mut self) -> Result<StepInfo, LockstepError> {
+        let info = self.control()?;
+        self.actuate();
+        Ok(info)
+    }
+
+    /// The controller's half of a period: sample the simulator's sensors and
+    /// run one runtime cycle at the simulator's time.
+    pub fn control(&mut self) -> Result<StepInfo, LockstepError> {
         let time = self.sim.time();
         let mut samples: [Option<InputSample<'_>>; MAX_INPUTS] = [None; MAX_INPUTS];
         for (slot, kind) in samples.iter_mut().zip(&self.sources) {
@@ -136,27 +144,24 @@ impl Lockstep {
                 InputKind::Tof => self.sim.tof().map(|s| InputSample {
                     sequence: s.sequence,
                     stamp: s.stamp,
-                    data: SampleData::Tof {
-                        distance_mm: s.distance_mm,
-                        status: s.status,
-                    },
+                    data: SampleData::Tof { distance_mm: s.distance_mm, status: s.status },
                 }),
                 _ => None,
             };
         }
         let n = self.sources.len();
-        let command = self.runtime.step(time, self.sim.q(), &samples[..n])?;
-        self.sim.step(command);
+        self.runtime.step(time, self.sim.q(), &samples[..n])?;
         let (mut done, mut milestone) = (false, false);
         for r in self.runtime.task_reports() {
             done |= r.flags & PS_FLAG_DONE != 0;
             milestone |= r.flags & PS_FLAG_MILESTONE != 0;
         }
-        Ok(StepInfo {
-            time,
-            status: self.runtime.status(),
-            done,
-            milestone,
-        })
+        Ok(StepInfo { time, status: self.runtime.status(), done, milestone })
+    }
+
+    /// The plant's half: move the simulated arm with the last command for one
+    /// period and render new sensor frames when due.
+    pub fn actuate(&mut self) {
+        self.sim.step(self.runtime.command());
     }
 }

@@ -42,6 +42,36 @@ pub struct SceneBox {
     pub stiffness: f64,
 }
 
+impl SceneBox {
+    /// A box lying beyond the point `p` along the direction `n`, its near face
+    /// perpendicular to `n` and `gap` past `p` (a negative gap makes the box
+    /// penetrate `-gap` through `p`), with the default stiffness. Handy for
+    /// scenes built in code, for example to press a box on a given taxel.
+    pub fn facing(
+        name: &str,
+        p: nalgebra::Point3<f64>,
+        n: nalgebra::Vector3<f64>,
+        gap: f64,
+        half: [f64; 3],
+    ) -> SceneBox {
+        use nalgebra::{Matrix3, Rotation3, Vector3};
+        let n = n.normalize();
+        let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let x = (helper - n * helper.dot(&n)).normalize();
+        let y = n.cross(&x);
+        let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, n]));
+        let (roll, pitch, yaw) = r.euler_angles();
+        let c = p + n * (gap + half[2]);
+        SceneBox {
+            name: name.into(),
+            center: [c.x, c.y, c.z],
+            half_extents: half,
+            rpy: [roll, pitch, yaw],
+            stiffness: DEFAULT_STIFFNESS,
+        }
+    }
+}
+
 /// A named joint configuration the arm can start from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StartPose {

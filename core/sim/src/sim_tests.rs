@@ -1,6 +1,5 @@
 use std::path::PathBuf;
 
-use nalgebra::{Matrix3, Rotation3};
 
 use super::*;
 use crate::scene::{SceneBox, StartPose};
@@ -44,27 +43,8 @@ fn scene(boxes: Vec<SceneBox>) -> Scene {
     }
 }
 
-/// A box whose +z face is the plane through `p` with normal `-n`... expressed
-/// as: the box lies beyond `p` along `n`, starting `gap` past it, face normal ∥ n.
 fn box_facing(name: &str, p: Point3<f64>, n: Vector3<f64>, gap: f64, half: [f64; 3]) -> SceneBox {
-    let n = n.normalize();
-    let helper = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let x = (helper - n * helper.dot(&n)).normalize();
-    let y = n.cross(&x);
-    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, n]));
-    let (roll, pitch, yaw) = r.euler_angles();
-    let c = p + n * (gap + half[2]);
-    SceneBox {
-        name: name.into(),
-        center: [c.x, c.y, c.z],
-        half_extents: half,
-        rpy: [roll, pitch, yaw],
-        stiffness: crate::scene::DEFAULT_STIFFNESS,
-    }
+    SceneBox::facing(name, p, n, gap, half)
 }
 
 fn quiet() -> SimConfig {

@@ -1,0 +1,50 @@
+//! Shared helpers of the simulator's integration tests.
+#![allow(dead_code)]
+
+use priostack_engine::config::Stack;
+use priostack_engine::cycle::Runtime;
+use std::path::{Path, PathBuf};
+
+/// A path in the repository.
+pub fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+}
+
+/// The directory with the workspace's plugin cdylibs for this test binary.
+pub fn plugin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test exe");
+    let deps = exe.parent().expect("deps").to_path_buf();
+    let lib = format!("{}contact{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    [deps.clone(), deps.parent().expect("profile").to_path_buf()]
+        .into_iter()
+        .find(|d| d.join(&lib).is_file())
+        .unwrap_or_else(|| panic!("plugin cdylibs not built next to {}", exe.display()))
+}
+
+/// Load a stack file of the repository (plugins from this build).
+pub fn runtime(rel: &str) -> Runtime {
+    let path = repo(rel);
+    let mut stack = Stack::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    stack.plugin_path.insert(0, plugin_dir());
+    Runtime::new(stack).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Write `body` (robot section and output added) as a stack in `dir` and load it.
+pub fn runtime_from(dir: &Path, body: &str) -> Runtime {
+    let text = format!(
+        "plugin_path = [{:?}]\n[robot]\nurdf = {:?}\nbase = \"panda_link0\"\ntip = \"panda_tcp\"\n\n[output]\ntransport = \"sim\"\ntopic = \"cmd\"\n\n{body}",
+        plugin_dir().display().to_string(),
+        repo("configs/robots/panda.urdf").display().to_string()
+    );
+    let path = dir.join("stack.toml");
+    std::fs::write(&path, text).unwrap();
+    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}"))).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A fresh temporary directory.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("priostack-sim-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}

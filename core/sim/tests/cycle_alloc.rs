@@ -1,0 +1,143 @@
+//! The whole control cycle allocates nothing in steady state: the Proxy-Tact
+//! stack in lockstep with the simulator (perception on new skin and ToF
+//! frames, three plugins, composer, limits), counted at the libc level so the
+//! plugin libraries' allocations count too.
+#![cfg(all(target_os = "linux", target_env = "gnu"))]
+
+mod common;
+
+use common::{repo, runtime};
+use priostack_sim::lockstep::Lockstep;
+use priostack_sim::{Scene, SimConfig};
+use std::ffi::c_void;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+// Every allocation of the process is counted, not only the test binary's:
+// each plugin is a cdylib with its own Rust allocator that calls libc's
+// `malloc` directly, so a `#[global_allocator]` here would not see it. The
+// test binary therefore defines the libc allocation functions itself (and is
+// linked with -rdynamic, see build.rs) so the dynamic linker binds every
+// library's calls to these, which count and forward to glibc's internals.
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe extern "C" {
+    fn __libc_malloc(size: usize) -> *mut c_void;
+    fn __libc_calloc(n: usize, size: usize) -> *mut c_void;
+    fn __libc_realloc(p: *mut c_void, size: usize) -> *mut c_void;
+    fn __libc_memalign(align: usize, size: usize) -> *mut c_void;
+    fn __libc_free(p: *mut c_void);
+}
+
+fn count() {
+    if COUNTING.load(Ordering::Relaxed) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// # Safety
+/// libc's `malloc` contract.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn malloc(size: usize) -> *mut c_void {
+    count();
+    // SAFETY: forwards to glibc's implementation with the caller's arguments.
+    unsafe { __libc_malloc(size) }
+}
+
+/// # Safety
+/// libc's `calloc` contract.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn calloc(n: usize, size: usize) -> *mut c_void {
+    count();
+    // SAFETY: as above.
+    unsafe { __libc_calloc(n, size) }
+}
+
+/// # Safety
+/// libc's `realloc` contract.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn realloc(p: *mut c_void, size: usize) -> *mut c_void {
+    count();
+    // SAFETY: as above.
+    unsafe { __libc_realloc(p, size) }
+}
+
+/// # Safety
+/// libc's `posix_memalign` contract.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn posix_memalign(out: *mut *mut c_void, align: usize, size: usize) -> i32 {
+    count();
+    // SAFETY: as above; `out` is the caller's valid pointer.
+    unsafe {
+        let p = __libc_memalign(align, size);
+        if p.is_null() {
+            return 12; // ENOMEM
+        }
+        *out = p;
+    }
+    0
+}
+
+/// # Safety
+/// libc's `aligned_alloc` contract.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn aligned_alloc(align: usize, size: usize) -> *mut c_void {
+    count();
+    // SAFETY: as above.
+    unsafe { __libc_memalign(align, size) }
+}
+
+/// # Safety
+/// libc's `free` contract.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn free(p: *mut c_void) {
+    // SAFETY: as above.
+    unsafe { __libc_free(p) }
+}
+
+fn counted<T>(f: impl FnOnce() -> T) -> T {
+    COUNTING.store(true, Ordering::SeqCst);
+    let r = f();
+    COUNTING.store(false, Ordering::SeqCst);
+    r
+}
+
+#[test]
+fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
+    let rt = runtime("configs/stacks/proxy_tact.toml");
+    let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
+    let mut ls = Lockstep::new(rt, scene, 0, SimConfig { seed: 1, ..SimConfig::default() }).unwrap();
+    for _ in 0..1000 {
+        ls.step().unwrap();
+    }
+    // Sanity: the counter sees the test binary's and a plugin library's
+    // allocations (a plugin's `create` allocates its instance).
+    counted(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert_eq!(ALLOCS.load(Ordering::SeqCst), 1, "the counting allocator counts");
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let extra = counted(|| runtime("configs/stacks/tact.toml"));
+    assert!(ALLOCS.load(Ordering::SeqCst) > before, "allocations inside plugin libraries are counted");
+    drop(extra);
+    ALLOCS.store(0, Ordering::SeqCst);
+
+    let (mut cycles, mut skin_frames, mut tof_frames, mut contact_cycles, mut obstacle_cycles) = (0u64, 0, 0, 0, 0);
+    let (mut last_skin, mut last_tof) = (None, None);
+    while ls.sim.time() < 15.0 {
+        // Only the controller's half is counted: the simulator is the plant.
+        counted(|| ls.control().map(|_| ()).unwrap());
+        ls.actuate();
+        cycles += 1;
+        let skin = ls.sim.tactile().map(|s| s.sequence);
+        let tof = ls.sim.tof().map(|s| s.sequence);
+        skin_frames += usize::from(skin != last_skin);
+        tof_frames += usize::from(tof != last_tof);
+        (last_skin, last_tof) = (skin, tof);
+        contact_cycles += usize::from(!ls.runtime.contacts(0).is_empty());
+        obstacle_cycles += usize::from(!ls.runtime.obstacles(1).is_empty());
+    }
+    let allocs = ALLOCS.load(Ordering::SeqCst);
+    assert_eq!(allocs, 0, "{allocs} allocations in {cycles} cycles");
+    assert!(skin_frames > 200 && tof_frames > 150, "perception ran: {skin_frames} skin, {tof_frames} ToF frames");
+    assert!(obstacle_cycles > 0, "the window includes obstacles");
+    println!("0 allocations in {cycles} cycles ({contact_cycles} with contacts, {obstacle_cycles} with obstacles)");
+}
