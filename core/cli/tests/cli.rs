@@ -1,17 +1,25 @@
 //! The `priostack` binary as a user runs it.
 
+#![allow(clippy::needless_range_loop)] // joint-indexed checks read clearer with indices
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 /// The directory holding this build's plugin cdylibs.
 fn plugin_dirs() -> String {
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap();
-    std::env::join_paths([deps, deps.parent().unwrap()]).unwrap().into_string().unwrap()
+    std::env::join_paths([deps, deps.parent().unwrap()])
+        .unwrap()
+        .into_string()
+        .unwrap()
 }
 
 fn priostack(args: &[&str]) -> Output {
@@ -24,14 +32,20 @@ fn priostack(args: &[&str]) -> Output {
 }
 
 fn text(o: &Output) -> (String, String) {
-    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }
 
 #[test]
 fn check_lists_the_tasks_in_priority_order_with_versions() {
     let version = env!("CARGO_PKG_VERSION");
     for (stack, expected) in [
-        ("configs/stacks/proxy_tact.toml", &["contact", "trajectory", "obstacle"][..]),
+        (
+            "configs/stacks/proxy_tact.toml",
+            &["contact", "trajectory", "obstacle"][..],
+        ),
         ("configs/stacks/tact.toml", &["contact", "trajectory"][..]),
     ] {
         let o = priostack(&["check", stack]);
@@ -63,13 +77,21 @@ fn check_refuses_every_invalid_fixture_with_file_line_column() {
             continue;
         }
         n += 1;
-        let first = std::fs::read_to_string(&path).unwrap().lines().next().unwrap().to_owned();
+        let first = std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap()
+            .to_owned();
         let expect = first.trim_start_matches("# expect:").trim();
         let (line_col, _) = expect.split_once(": ").unwrap_or((expect, ""));
         let o = priostack(&["check", path.to_str().unwrap()]);
         let (_, err) = text(&o);
         assert!(!o.status.success(), "{name} accepted");
-        assert!(err.contains(&format!("{name}:{line_col}:")), "{name}: expected `{name}:{line_col}:` in {err}");
+        assert!(
+            err.contains(&format!("{name}:{line_col}:")),
+            "{name}: expected `{name}:{line_col}:` in {err}"
+        );
     }
     assert!(n >= 20, "fixtures found: {n}");
 }
@@ -88,11 +110,25 @@ fn check_names_a_missing_plugin_and_where_it_is_declared() {
     let o = priostack(&["check", stack.to_str().unwrap()]);
     let (_, err) = text(&o);
     assert!(!o.status.success());
-    assert!(err.contains("typo.toml:") && err.contains("task `trajectory`") && err.contains("plugin `trajectroy` not found"), "{err}");
+    assert!(
+        err.contains("typo.toml:")
+            && err.contains("task `trajectory`")
+            && err.contains("plugin `trajectroy` not found"),
+        "{err}"
+    );
 }
 
 fn robot_json(q: &str) -> serde_json::Value {
-    let o = priostack(&["robot", "configs/robots/panda.urdf", "--base", "panda_link0", "--tip", "panda_link8", "--q", q]);
+    let o = priostack(&[
+        "robot",
+        "configs/robots/panda.urdf",
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--q",
+        q,
+    ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     serde_json::from_str(&out).unwrap()
@@ -101,13 +137,23 @@ fn robot_json(q: &str) -> serde_json::Value {
 #[test]
 fn robot_prints_the_franka_flange_and_a_consistent_jacobian() {
     let doc = robot_json("0,0,0,0,0,0,0");
-    let p: Vec<f64> = doc["frames"]["panda_link8"]["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let p: Vec<f64> = doc["frames"]["panda_link8"]["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
     for (a, b) in p.iter().zip([0.088, 0.0, 0.926]) {
         assert!((a - b).abs() < 1e-9, "flange at {p:?}");
     }
     // The printed Jacobian matches central differences of the printed positions.
     let q0 = [0.3, -0.5, 0.2, -2.0, 0.1, 1.6, 0.4];
-    let fmt = |q: &[f64]| q.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");
+    let fmt = |q: &[f64]| {
+        q.iter()
+            .map(|v| v.to_string())
+            .collect::<Vec<_>>()
+            .join(",")
+    };
     let doc = robot_json(&fmt(&q0));
     let jac = doc["jacobian"].as_array().unwrap();
     let h = 1e-6;
@@ -116,50 +162,105 @@ fn robot_prints_the_franka_flange_and_a_consistent_jacobian() {
         qp[j] += h;
         qm[j] -= h;
         let pos = |d: &serde_json::Value| -> Vec<f64> {
-            d["frames"]["panda_link8"]["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+            d["frames"]["panda_link8"]["position"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
         };
         let (pp, pm) = (pos(&robot_json(&fmt(&qp))), pos(&robot_json(&fmt(&qm))));
         for r in 0..3 {
             let fd = (pp[r] - pm[r]) / (2.0 * h);
             let j_rc = jac[r][j].as_f64().unwrap();
-            assert!((fd - j_rc).abs() < 1e-6, "J[{r}][{j}] = {j_rc}, finite difference {fd}");
+            assert!(
+                (fd - j_rc).abs() < 1e-6,
+                "J[{r}][{j}] = {j_rc}, finite difference {fd}"
+            );
         }
     }
 }
 
 #[test]
 fn robot_refuses_a_wrong_joint_count() {
-    let o = priostack(&["robot", "configs/robots/panda.urdf", "--base", "panda_link0", "--tip", "panda_link8", "--q", "0,0"]);
+    let o = priostack(&[
+        "robot",
+        "configs/robots/panda.urdf",
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--q",
+        "0,0",
+    ]);
     let (_, err) = text(&o);
-    assert!(!o.status.success() && err.contains("--q has 2 values") && err.contains("7 joints"), "{err}");
+    assert!(
+        !o.status.success() && err.contains("--q has 2 values") && err.contains("7 joints"),
+        "{err}"
+    );
 }
 
 #[test]
 fn sim_and_experiment_write_their_outputs() {
     let out = std::env::temp_dir().join(format!("priostack-cli-sim-{}", std::process::id()));
-    let o = priostack(&["sim", "configs/stacks/proxy_tact.toml", "--start", "3", "--timeout", "2", "--out", out.to_str().unwrap()]);
+    let o = priostack(&[
+        "sim",
+        "configs/stacks/proxy_tact.toml",
+        "--start",
+        "3",
+        "--timeout",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let (stdout, err) = text(&o);
     assert!(o.status.success(), "{err}");
-    assert!(stdout.contains("t_c:") && stdout.contains("mean ‖e‖:"), "{stdout}");
+    assert!(
+        stdout.contains("t_c:") && stdout.contains("mean ‖e‖:"),
+        "{stdout}"
+    );
     for ext in ["png", "svg", "csv"] {
         let f = out.join(format!("proxy_tact_start3_seed1.{ext}"));
-        assert!(f.metadata().map(|m| m.len() > 100).unwrap_or(false), "{} written", f.display());
+        assert!(
+            f.metadata().map(|m| m.len() > 100).unwrap_or(false),
+            "{} written",
+            f.display()
+        );
     }
     let csv = std::fs::read_to_string(out.join("proxy_tact_start3_seed1.csv")).unwrap();
     assert!(csv.lines().count() > 150, "2 s at 100 Hz recorded");
 
     let json = out.join("runs.json");
     let o = priostack(&[
-        "experiment", "--starts", "3", "--reps", "2", "--timeout", "1", "--out", out.to_str().unwrap(), "--json", json.to_str().unwrap(),
+        "experiment",
+        "--starts",
+        "3",
+        "--reps",
+        "2",
+        "--timeout",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
     ]);
     let (stdout, err) = text(&o);
     assert!(o.status.success(), "{err}");
-    assert!(stdout.contains("| 3 | proxy_tact |") && stdout.contains("| 3 | tact |"), "{stdout}");
-    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        stdout.contains("| 3 | proxy_tact |") && stdout.contains("| 3 | tact |"),
+        "{stdout}"
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let runs = doc["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 4);
-    for key in ["stack", "start", "rep", "seed", "t", "t_c", "mean_e", "success"] {
-        assert!(runs.iter().all(|r| !r[key].is_null()), "every run has `{key}`");
+    for key in [
+        "stack", "start", "rep", "seed", "t", "t_c", "mean_e", "success",
+    ] {
+        assert!(
+            runs.iter().all(|r| !r[key].is_null()),
+            "every run has `{key}`"
+        );
     }
     assert!(out.join("table.md").is_file() && out.join("table.csv").is_file());
 }

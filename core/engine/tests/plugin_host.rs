@@ -2,6 +2,8 @@
 //! C example compiled here with the system C compiler, including deliberately
 //! broken builds that must be refused before any of their functions runs.
 
+#![allow(clippy::needless_range_loop)] // joint-indexed checks read clearer with indices
+
 mod common;
 
 use common::{build_c_posture, plugin, temp_dir};

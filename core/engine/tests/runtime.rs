@@ -2,6 +2,8 @@
 //! loaded from a stack file, driven by a test-side integrator, with faults
 //! injected through the `faulty` plugin and through the inputs.
 
+#![allow(clippy::needless_range_loop)] // joint-indexed checks read clearer with indices
+
 mod common;
 
 use common::{build_c_posture, plugin_dir, repo, temp_dir};
@@ -174,20 +176,29 @@ fn a_nan_output_drops_the_task_and_the_rest_keeps_running() {
 
 #[test]
 fn wrong_row_counts_and_infinite_jacobians_are_rejected() {
-    for (fault, what) in [("inf_jacobian", OutputFault::NonFiniteJacobian)] {
-        let dir = temp_dir(&format!("rt-{fault}"));
+    for (name, params, what) in [
+        (
+            "inf",
+            "fault = \"inf_jacobian\"",
+            OutputFault::NonFiniteJacobian,
+        ),
+        (
+            "nan-gradient",
+            "fault = \"nan\", gradient = true",
+            OutputFault::NonFiniteReference,
+        ),
+    ] {
+        let dir = temp_dir(&format!("rt-{name}"));
         let mut rt = stack(
             &dir,
-            &format!(
-                "[[task]]\nname = \"bad\"\nplugin = \"faulty\"\nparams = {{ fault = \"{fault}\" }}\n"
-            ),
+            &format!("[[task]]\nname = \"bad\"\nplugin = \"faulty\"\nparams = {{ {params} }}\n"),
         );
         let mut q = READY;
         drive(&mut rt, &mut q, 50, &[]);
         assert_eq!(
             rt.stop_reason(),
             Some(Fault::TaskOutput { task: 0, what }),
-            "{fault}"
+            "{name}"
         );
     }
     let dir = temp_dir("rt-rows");

@@ -144,7 +144,10 @@ impl Lockstep {
                 InputKind::Tof => self.sim.tof().map(|s| InputSample {
                     sequence: s.sequence,
                     stamp: s.stamp,
-                    data: SampleData::Tof { distance_mm: s.distance_mm, status: s.status },
+                    data: SampleData::Tof {
+                        distance_mm: s.distance_mm,
+                        status: s.status,
+                    },
                 }),
                 _ => None,
             };
@@ -156,7 +159,12 @@ impl Lockstep {
             done |= r.flags & PS_FLAG_DONE != 0;
             milestone |= r.flags & PS_FLAG_MILESTONE != 0;
         }
-        Ok(StepInfo { time, status: self.runtime.status(), done, milestone })
+        Ok(StepInfo {
+            time,
+            status: self.runtime.status(),
+            done,
+            milestone,
+        })
     }
 
     /// The plant's half: move the simulated arm with the last command for one

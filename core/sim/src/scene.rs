@@ -56,7 +56,11 @@ impl SceneBox {
     ) -> SceneBox {
         use nalgebra::{Matrix3, Rotation3, Vector3};
         let n = n.normalize();
-        let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let helper = if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         let x = (helper - n * helper.dot(&n)).normalize();
         let y = n.cross(&x);
         let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, n]));

@@ -106,21 +106,38 @@ fn counted<T>(f: impl FnOnce() -> T) -> T {
 fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
     let rt = runtime("configs/stacks/proxy_tact.toml");
     let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
-    let mut ls = Lockstep::new(rt, scene, 0, SimConfig { seed: 1, ..SimConfig::default() }).unwrap();
+    let mut ls = Lockstep::new(
+        rt,
+        scene,
+        0,
+        SimConfig {
+            seed: 1,
+            ..SimConfig::default()
+        },
+    )
+    .unwrap();
     for _ in 0..1000 {
         ls.step().unwrap();
     }
     // Sanity: the counter sees the test binary's and a plugin library's
     // allocations (a plugin's `create` allocates its instance).
     counted(|| drop(std::hint::black_box(vec![1u8; 16])));
-    assert_eq!(ALLOCS.load(Ordering::SeqCst), 1, "the counting allocator counts");
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst),
+        1,
+        "the counting allocator counts"
+    );
     let before = ALLOCS.load(Ordering::SeqCst);
     let extra = counted(|| runtime("configs/stacks/tact.toml"));
-    assert!(ALLOCS.load(Ordering::SeqCst) > before, "allocations inside plugin libraries are counted");
+    assert!(
+        ALLOCS.load(Ordering::SeqCst) > before,
+        "allocations inside plugin libraries are counted"
+    );
     drop(extra);
     ALLOCS.store(0, Ordering::SeqCst);
 
-    let (mut cycles, mut skin_frames, mut tof_frames, mut contact_cycles, mut obstacle_cycles) = (0u64, 0, 0, 0, 0);
+    let (mut cycles, mut skin_frames, mut tof_frames, mut contact_cycles, mut obstacle_cycles) =
+        (0u64, 0, 0, 0, 0);
     let (mut last_skin, mut last_tof) = (None, None);
     while ls.sim.time() < 15.0 {
         // Only the controller's half is counted: the simulator is the plant.
@@ -137,7 +154,12 @@ fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
     }
     let allocs = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(allocs, 0, "{allocs} allocations in {cycles} cycles");
-    assert!(skin_frames > 200 && tof_frames > 150, "perception ran: {skin_frames} skin, {tof_frames} ToF frames");
+    assert!(
+        skin_frames > 200 && tof_frames > 150,
+        "perception ran: {skin_frames} skin, {tof_frames} ToF frames"
+    );
     assert!(obstacle_cycles > 0, "the window includes obstacles");
-    println!("0 allocations in {cycles} cycles ({contact_cycles} with contacts, {obstacle_cycles} with obstacles)");
+    println!(
+        "0 allocations in {cycles} cycles ({contact_cycles} with contacts, {obstacle_cycles} with obstacles)"
+    );
 }

@@ -15,8 +15,14 @@ const Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785];
 
 /// A scene whose only box presses 4 mm into forearm taxel 300 at Q0.
 fn pressing_scene() -> Scene {
-    let model = priostack_engine::robot::RobotModel::from_urdf_file(&repo("configs/robots/panda.urdf"), "panda_link0", "panda_tcp").unwrap();
-    let cal = SkinCalibration::load(&repo("configs/skins/panda.toml"), &|n| model.link_index(n)).unwrap();
+    let model = priostack_engine::robot::RobotModel::from_urdf_file(
+        &repo("configs/robots/panda.urdf"),
+        "panda_link0",
+        "panda_tcp",
+    )
+    .unwrap();
+    let cal =
+        SkinCalibration::load(&repo("configs/skins/panda.toml"), &|n| model.link_index(n)).unwrap();
     let mut kin = Kinematics::new(&model);
     kin.update(&model, &Q0);
     let t = &cal.taxels()[300];
@@ -25,7 +31,10 @@ fn pressing_scene() -> Scene {
     Scene {
         boxes: vec![SceneBox::facing("press", p, n, -0.004, [0.03, 0.03, 0.05])],
         waypoints: vec![],
-        starts: vec![StartPose { name: "pressed".into(), q: Q0.to_vec() }],
+        starts: vec![StartPose {
+            name: "pressed".into(),
+            q: Q0.to_vec(),
+        }],
         path: "pressing-scene.toml".into(),
     }
 }
@@ -35,7 +44,16 @@ fn force_after(name: &str, body: &str, seconds: f64) -> (f64, f64) {
     let dir = temp_dir(name);
     std::fs::copy(repo("configs/skins/panda.toml"), dir.join("skin.toml")).unwrap();
     let rt = runtime_from(&dir, body);
-    let mut ls = Lockstep::new(rt, pressing_scene(), 0, SimConfig { seed: 3, ..SimConfig::default() }).unwrap();
+    let mut ls = Lockstep::new(
+        rt,
+        pressing_scene(),
+        0,
+        SimConfig {
+            seed: 3,
+            ..SimConfig::default()
+        },
+    )
+    .unwrap();
     ls.step().unwrap();
     let initial = ls.sim.ground_truth().contact_force;
     while ls.sim.time() < seconds {
@@ -52,12 +70,23 @@ fn the_contact_task_reduces_a_contact_force() {
         "{SKIN}[[task]]\nname = \"contact\"\nplugin = \"contact\"\nuses = [\"skin\"]\nparams = {{ gain = 5e-6, activation = {{ on = 400.0, full = 800.0 }} }}\n"
     );
     // Control: a task that only holds joint 1, reading the same skin.
-    let without = format!("{SKIN}[[task]]\nname = \"hold\"\nplugin = \"faulty\"\nuses = [\"skin\"]\nparams = {{ fault = \"none\" }}\n");
+    let without = format!(
+        "{SKIN}[[task]]\nname = \"hold\"\nplugin = \"faulty\"\nuses = [\"skin\"]\nparams = {{ fault = \"none\" }}\n"
+    );
     let (f0, f_with) = force_after("with", &with, 2.0);
     let (g0, f_without) = force_after("without", &without, 2.0);
-    assert!(f0 > 1.0 && (f0 - g0).abs() < 1e-9, "the box presses the forearm: {f0} N");
-    assert!((f_without - g0).abs() < 0.05 * g0, "without the contact task the force stays: {g0} -> {f_without}");
-    assert!(f_with < 0.2 * f0, "the contact task reduces the force: {f0} -> {f_with}");
+    assert!(
+        f0 > 1.0 && (f0 - g0).abs() < 1e-9,
+        "the box presses the forearm: {f0} N"
+    );
+    assert!(
+        (f_without - g0).abs() < 0.05 * g0,
+        "without the contact task the force stays: {g0} -> {f_without}"
+    );
+    assert!(
+        f_with < 0.2 * f0,
+        "the contact task reduces the force: {f0} -> {f_with}"
+    );
 }
 
 fn short_run(seed: u64) -> experiment::RunResult {
@@ -88,7 +117,10 @@ fn same_seed_same_run_other_seed_other_run() {
     let c = short_run(8);
     assert_eq!(a.records, b.records, "same seed, same time series");
     assert_eq!((a.t, a.t_c, a.mean_e), (b.t, b.t_c, b.mean_e));
-    assert_ne!(a.records, c.records, "another seed changes the sensor noise and so the run");
+    assert_ne!(
+        a.records, c.records,
+        "another seed changes the sensor noise and so the run"
+    );
 }
 
 #[test]
@@ -99,7 +131,11 @@ fn shipped_stacks_load_and_step() {
         let mut ls = Lockstep::new(rt, scene, 2, SimConfig::default()).unwrap();
         for _ in 0..200 {
             let info = ls.step().unwrap();
-            assert_eq!(info.status, priostack_engine::cycle::Status::Running, "{stack}");
+            assert_eq!(
+                info.status,
+                priostack_engine::cycle::Status::Running,
+                "{stack}"
+            );
         }
     }
 }

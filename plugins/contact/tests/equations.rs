@@ -1,4 +1,5 @@
 //! The contact task against eq. 6–7 computed by hand.
+#![allow(clippy::needless_range_loop)] // the equations are written index by index
 use contact::Contact;
 use priostack_sdk::abi::PsContact;
 use priostack_sdk::testing::{Harness, World, setup};

@@ -1,4 +1,5 @@
 //! The obstacle task against eq. 15–17 computed by hand.
+#![allow(clippy::needless_range_loop)] // the equations are written index by index
 use obstacle::Obstacle;
 use priostack_sdk::abi::PsObstacle;
 use priostack_sdk::testing::{Harness, World, setup};

@@ -1,4 +1,5 @@
 //! The trajectory task against eq. 8 and its path timing, by hand.
+#![allow(clippy::needless_range_loop)] // the equations are written index by index
 use priostack_sdk::abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
 use priostack_sdk::testing::{Harness, World, setup};
 use std::f64::consts::PI;

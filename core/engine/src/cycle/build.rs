@@ -28,7 +28,7 @@ pub enum BuildError {
         /// Where `[robot]` (or the offending link name) is written.
         loc: Location,
         /// Cause.
-        source: RobotError,
+        source: Box<RobotError>,
     },
     /// Joint limits are unusable.
     #[error("{loc}: robot: {message}")]
@@ -46,7 +46,7 @@ pub enum BuildError {
         /// Input name.
         input: String,
         /// Cause.
-        source: CalibrationError,
+        source: Box<CalibrationError>,
     },
     /// A plugin could not be found, loaded or checked.
     #[error("{loc}: task `{task}`: {source}")]
@@ -56,7 +56,7 @@ pub enum BuildError {
         /// Task name.
         task: String,
         /// Cause.
-        source: LoadError,
+        source: Box<LoadError>,
     },
     /// A plugin refused its parameters or failed to start.
     #[error("{loc}: {source}")]
@@ -64,7 +64,7 @@ pub enum BuildError {
         /// Where the task is declared.
         loc: Location,
         /// Cause (names task and plugin).
-        source: CreateError,
+        source: Box<CreateError>,
     },
 }
 
@@ -102,7 +102,10 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
                 RobotError::UnknownLink { .. } => stack.location(&stack.robot.tip_span),
                 _ => robot_loc.clone(),
             };
-            BuildError::Robot { loc, source }
+            BuildError::Robot {
+                loc,
+                source: Box::new(source),
+            }
         })?;
     let n = model.dof();
     let kin = Kinematics::new(&model);
@@ -138,7 +141,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
         let calib_err = |source| BuildError::Calibration {
             loc: loc.clone(),
             input: name.clone(),
-            source,
+            source: Box::new(source),
         };
         let perception = match (
             section.kind,
@@ -201,7 +204,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
         let plugin_err = |source| BuildError::Plugin {
             loc: plugin_loc.clone(),
             task: task.name.clone(),
-            source,
+            source: Box::new(source),
         };
         let path = match &task.plugin {
             PluginRef::Path(p) => p.clone(),
@@ -238,7 +241,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
         )
         .map_err(|source| BuildError::Create {
             loc: stack.location(&task.span),
-            source,
+            source: Box::new(source),
         })?;
         let m = instance.max_rows();
         max_rows = max_rows.max(m);

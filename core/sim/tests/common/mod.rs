@@ -7,14 +7,20 @@ use std::path::{Path, PathBuf};
 
 /// A path in the repository.
 pub fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
 }
 
 /// The directory with the workspace's plugin cdylibs for this test binary.
 pub fn plugin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test exe");
     let deps = exe.parent().expect("deps").to_path_buf();
-    let lib = format!("{}contact{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let lib = format!(
+        "{}contact{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    );
     [deps.clone(), deps.parent().expect("profile").to_path_buf()]
         .into_iter()
         .find(|d| d.join(&lib).is_file())
@@ -38,7 +44,8 @@ pub fn runtime_from(dir: &Path, body: &str) -> Runtime {
     );
     let path = dir.join("stack.toml");
     std::fs::write(&path, text).unwrap();
-    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}"))).unwrap_or_else(|e| panic!("{e}"))
+    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}")))
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A fresh temporary directory.
