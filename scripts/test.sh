@@ -10,5 +10,6 @@ if ! cargo nextest --version >/dev/null 2>&1; then
 fi
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
-cargo nextest run --workspace --locked --no-fail-fast
 cargo test --workspace --doc --locked
+# Last, so its summary closes the output.
+cargo nextest run --workspace --locked --no-fail-fast

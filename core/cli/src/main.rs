@@ -8,6 +8,7 @@ mod check;
 mod experiment;
 mod plot;
 mod robot;
+mod run;
 mod sim;
 
 /// priostack: strict-priority task control with tactile and proximity sensing.
@@ -24,6 +25,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Print frames and a point Jacobian of a URDF chain as JSON.
     Robot(robot::RobotArgs),
+    /// Run a stack at its real rate (inputs served by the in-process simulator).
+    Run(run::RunArgs),
     /// Run a stack in lockstep with the built-in simulator and draw Fig. 6.
     Sim(sim::SimArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
@@ -46,6 +49,7 @@ fn dispatch(command: &Command) -> Result<()> {
     match command {
         Command::Check(args) => check::run(args),
         Command::Robot(args) => robot::run(args),
+        Command::Run(args) => run::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
     }

@@ -264,3 +264,24 @@ fn sim_and_experiment_write_their_outputs() {
     }
     assert!(out.join("table.md").is_file() && out.join("table.csv").is_file());
 }
+
+#[test]
+fn run_paces_the_stack_and_reports_cycle_statistics() {
+    let o = priostack(&["run", "configs/stacks/tact.toml", "--seconds", "0.3"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    let cycles: u64 = out
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("ran ")
+                .and_then(|r| r.split_whitespace().next())
+                .and_then(|n| n.parse().ok())
+        })
+        .unwrap_or_else(|| panic!("no cycle count in {out}"));
+    // Simulated time is exact whatever the machine's punctuality: 0.3 s at 1 kHz.
+    assert_eq!(cycles, 301, "{out}");
+    assert!(
+        out.contains("cycle time: p50") && out.contains("status: Running"),
+        "{out}"
+    );
+}

@@ -17,8 +17,10 @@
 //! (no allocation); [`Runtime::describe_fault`] renders it for people.
 
 mod build;
+mod timing;
 
 pub use build::BuildError;
+pub use timing::{CycleStats, Pacer, Tick};
 
 use crate::compose::{Composer, Level, LevelStats, Saturator, joint_limit_level};
 use crate::config::{InputKind, OnError, OnStale, Stack};
