@@ -2,28 +2,19 @@
 //! transports land, every input (whatever its `transport`) is served by the
 //! built-in simulator running in the same process, paced in real time.
 
-use anyhow::{Result, bail};
+use crate::sim::Target;
+use anyhow::Result;
 use priostack_engine::config::Stack;
 use priostack_engine::cycle::{CycleStats, Pacer, Runtime, Status};
 use priostack_sim::lockstep::Lockstep;
 use priostack_sim::{Scene, SimConfig};
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Arguments of `priostack run`.
 #[derive(clap::Args, Debug)]
 pub struct RunArgs {
-    /// Stack file.
-    pub stack: PathBuf,
-    /// Scene of the in-process simulator.
-    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
-    pub scene: PathBuf,
-    /// Start pose, 1-based.
-    #[arg(long, default_value_t = 1)]
-    pub start: usize,
-    /// Seed of the simulated sensor noise.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub target: Target,
     /// Stop after this many seconds (default: when the task is done).
     #[arg(long)]
     pub seconds: Option<f64>,
@@ -31,27 +22,25 @@ pub struct RunArgs {
 
 /// Run `priostack run`.
 pub fn run(args: &RunArgs) -> Result<()> {
-    if args.start == 0 {
-        bail!("--start is 1-based");
-    }
-    let stack = Stack::load(&args.stack)?;
+    let t = &args.target;
+    let stack = Stack::load(&t.stack)?;
     let rate = stack.robot.rate_hz;
     let max_overruns = stack.limits.max_overruns;
     let runtime = Runtime::new(stack)?;
-    let scene = Scene::load(&args.scene)?;
+    let scene = Scene::load(&t.scene)?;
     let config = SimConfig {
-        seed: args.seed,
+        seed: t.seed,
         dt: runtime.dt(),
         ..SimConfig::default()
     };
-    let mut ls = Lockstep::new(runtime, scene, args.start - 1, config)?;
+    let mut ls = Lockstep::new(runtime, scene, t.start as usize - 1, config)?;
     let mut pacer = Pacer::new(rate, Duration::from_micros(100));
     let mut stats = CycleStats::new(Duration::from_millis(10));
     let limit = args.seconds.unwrap_or(f64::INFINITY);
     let started = Instant::now();
     println!(
         "running {} at {rate} Hz (in-process simulator){}",
-        args.stack.display(),
+        t.stack.display(),
         if limit.is_finite() {
             format!(" for {limit} s")
         } else {

@@ -2,25 +2,32 @@
 //! with its metrics printed and its Fig. 6-style figure written.
 
 use crate::plot;
-use anyhow::{Result, bail};
+use anyhow::Result;
 use priostack_engine::config::{PerceptionSection, Stack};
 use priostack_sim::experiment::{self, RunSpec};
 use std::path::{Path, PathBuf};
 
-/// Arguments of `priostack sim`.
+/// The stack and the simulated world it runs in (shared by `sim` and `run`).
 #[derive(clap::Args, Debug)]
-pub struct SimArgs {
+pub struct Target {
     /// Stack file.
     pub stack: PathBuf,
     /// Scene file (obstacles and start poses).
     #[arg(long, default_value = "configs/scenes/pick_place.toml")]
     pub scene: PathBuf,
     /// Start pose, 1-based.
-    #[arg(long, default_value_t = 1)]
-    pub start: usize,
-    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub start: u64,
+    /// Seed of the simulated sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+}
+
+/// Arguments of `priostack sim`.
+#[derive(clap::Args, Debug)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub target: Target,
     /// Output folder for the figure (PNG, SVG) and the CSV series.
     #[arg(long, default_value = "out/sim")]
     pub out: PathBuf,
@@ -40,20 +47,18 @@ pub fn d_bar(stack_path: &Path) -> Option<f64> {
 
 /// Run `priostack sim`.
 pub fn run(args: &SimArgs) -> Result<()> {
-    if args.start == 0 {
-        bail!("--start is 1-based");
-    }
+    let t = &args.target;
     let spec = RunSpec {
-        stack: args.stack.clone(),
-        scene: args.scene.clone(),
-        start: args.start - 1,
-        seed: args.seed,
+        stack: t.stack.clone(),
+        scene: t.scene.clone(),
+        start: t.start as usize - 1,
+        seed: t.seed,
         timeout: args.timeout,
         record_every: 10,
     };
     let result = experiment::run(&spec, |_| {})?;
     println!("stack:      {}", result.stack_name);
-    println!("start:      {}  seed: {}", args.start, args.seed);
+    println!("start:      {}  seed: {}", t.start, t.seed);
     println!("t:          {:.2} s", result.t);
     println!("t_c:        {:.2} s", result.t_c);
     println!("mean ‖e‖:   {:.4} m", result.mean_e);
@@ -63,11 +68,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
     if let Some(f) = &result.failure {
         println!("failure:    {f}");
     }
-    let stem = format!(
-        "{}_start{}_seed{}",
-        result.stack_name, args.start, args.seed
-    );
-    plot::write_run(&result, d_bar(&args.stack), &args.out, &stem)?;
+    let stem = format!("{}_start{}_seed{}", result.stack_name, t.start, t.seed);
+    plot::write_run(&result, d_bar(&t.stack), &args.out, &stem)?;
     println!(
         "figure:     {}",
         args.out.join(format!("{stem}.png")).display()

@@ -9,7 +9,7 @@
 //! `H_c`, so no lower task can push into a contact.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation};
+use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation, validate};
 
 /// Activation thresholds on a contact's resultant force (skin units).
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -48,22 +48,10 @@ impl Task for Contact {
     type Params = Params;
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
-        if !(params.gain.is_finite() && params.gain > 0.0) {
-            return Err(TaskError::msg(format!(
-                "gain must be finite and > 0, got {}",
-                params.gain
-            )));
-        }
+        validate::positive("gain", params.gain)?;
         let a = params.activation;
-        if !(a.on.is_finite() && a.full.is_finite() && a.on >= 0.0 && a.full > a.on) {
-            return Err(TaskError::msg(format!(
-                "activation needs 0 <= on < full, got on = {}, full = {}",
-                a.on, a.full
-            )));
-        }
-        if params.max_contacts == 0 {
-            return Err(TaskError::new("max_contacts must be at least 1"));
-        }
+        validate::ramp("on", a.on, "full", a.full)?;
+        validate::at_least_one("max_contacts", params.max_contacts)?;
         Ok(Contact {
             jac: vec![0.0; 3 * setup.dof],
             params,

@@ -8,7 +8,7 @@
 //! the task fades in as an obstacle comes closer than d̄.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation};
+use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation, validate};
 
 /// Distance activation thresholds, metres.
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -47,22 +47,10 @@ impl Task for Obstacle {
     type Params = Params;
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
-        if !(params.gain.is_finite() && params.gain > 0.0) {
-            return Err(TaskError::msg(format!(
-                "gain must be finite and > 0, got {}",
-                params.gain
-            )));
-        }
+        validate::positive("gain", params.gain)?;
         let a = params.activation;
-        if !(a.full.is_finite() && a.off.is_finite() && a.full >= 0.0 && a.off > a.full) {
-            return Err(TaskError::msg(format!(
-                "activation needs 0 <= full < off, got full = {}, off = {}",
-                a.full, a.off
-            )));
-        }
-        if params.max_obstacles == 0 {
-            return Err(TaskError::new("max_obstacles must be at least 1"));
-        }
+        validate::ramp("full", a.full, "off", a.off)?;
+        validate::at_least_one("max_obstacles", params.max_obstacles)?;
         Ok(Obstacle {
             jac: vec![0.0; 3 * setup.dof],
             params,

@@ -12,7 +12,7 @@
 
 use priostack_sdk::abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, toml};
+use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, toml, validate};
 use std::f64::consts::PI;
 
 /// Waypoints: inline `[[x, y, z], ...]` or `"file.toml#key"` naming an array
@@ -171,17 +171,9 @@ impl Task for Trajectory {
     type Params = Params;
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
-        for (name, v) in [
-            ("gain", params.gain),
-            ("peak_velocity", params.peak_velocity),
-            ("reach_tolerance", params.reach_tolerance),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(TaskError::msg(format!(
-                    "{name} must be finite and > 0, got {v}"
-                )));
-            }
-        }
+        validate::positive("gain", params.gain)?;
+        validate::positive("peak_velocity", params.peak_velocity)?;
+        validate::positive("reach_tolerance", params.reach_tolerance)?;
         if !(params.dwell.is_finite() && params.dwell >= 0.0) {
             return Err(TaskError::msg(format!(
                 "dwell must be finite and >= 0, got {}",
