@@ -761,6 +761,7 @@ impl Runtime {
                 return;
             }
         }
+        let mut refused = None;
         for (ti, slot) in self.tasks.iter_mut().enumerate() {
             if !slot.report.ran {
                 continue;
@@ -786,16 +787,13 @@ impl Runtime {
                     // check_output already refused what the composer would; keep
                     // the robot safe if the two ever disagree.
                     self.faults.bad_outputs += 1;
-                    self.last_fault = Some(Fault::TaskOutput {
-                        task: ti,
-                        what: OutputFault::NonFiniteReference,
-                    });
-                    self.status = Status::Stopping;
-                    self.stop_reason = self.last_fault;
-                    self.faults.safe_stops += 1;
+                    refused = Some(Fault::TaskOutput { task: ti, what: OutputFault::NonFiniteReference });
                     break;
                 }
             }
+        }
+        if let Some(f) = refused {
+            self.begin_stop(f);
         }
         if self.status != Status::Running {
             self.decelerate();
