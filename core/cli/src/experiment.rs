@@ -120,8 +120,10 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut table = String::new();
-    table.push_str("| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success |\n");
-    table.push_str("|---|---|---|---|---|---|\n");
+    table.push_str(
+        "| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success | unsensed contact [s] (ground truth) |\n",
+    );
+    table.push_str("|---|---|---|---|---|---|---|\n");
     let mut csv =
         String::from("start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs\n");
     for &start in &args.starts {
@@ -134,10 +136,11 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             let (t, ts) = mean_std(&pick(|r| r.t));
             let (tc, tcs) = mean_std(&pick(|r| r.t_c));
             let (e, es) = mean_std(&pick(|r| r.mean_e));
+            let (un, uns) = mean_std(&pick(|r| r.t_unsensed));
             let ok = runs.iter().filter(|r| r.success).count();
             let name = experiment::stem(stack);
             table.push_str(&format!(
-                "| {start} | {name} | {t:.2} ± {ts:.2} | {tc:.2} ± {tcs:.2} | {e:.4} ± {es:.4} | {ok}/{} |\n",
+                "| {start} | {name} | {t:.2} ± {ts:.2} | {tc:.2} ± {tcs:.2} | {e:.4} ± {es:.4} | {ok}/{} | {un:.1} ± {uns:.1} |\n",
                 runs.len()
             ));
             csv.push_str(&format!(
@@ -157,7 +160,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     for r in &results {
         writeln!(
             runs_csv,
-            "{},{},{},{},{:.3},{:.3},{:.5},{},{},{:.6},{:.4},{}",
+            "{},{},{},{},{:.3},{:.3},{:.5},{},{},{:.6},{:.4},{:.3},{}",
             r.stack_name,
             r.spec.start + 1,
             r.spec.seed,
@@ -169,6 +172,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             r.waypoints,
             r.max_dqdot,
             r.max_penetration,
+            r.t_unsensed,
             r.failure.as_deref().unwrap_or("")
         )?;
     }
@@ -184,7 +188,8 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 json!({
                     "stack": r.stack_name, "start": r.spec.start + 1, "rep": r.spec.seed, "seed": r.spec.seed,
                     "t": r.t, "t_c": r.t_c, "mean_e": r.mean_e, "success": r.success,
-                    "waypoints": r.waypoints, "max_dqdot": r.max_dqdot, "failure": r.failure,
+                    "waypoints": r.waypoints, "max_dqdot": r.max_dqdot, "t_unsensed": r.t_unsensed,
+                    "max_penetration": r.max_penetration, "failure": r.failure,
                 })
             })
             .collect();

@@ -63,6 +63,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
     println!("t_c:        {:.2} s", result.t_c);
     println!("mean ‖e‖:   {:.4} m", result.mean_e);
     println!("waypoints:  {}", result.waypoints);
+    println!(
+        "unsensed:   {:.2} s with a link without skin inside an obstacle (ground truth)",
+        result.t_unsensed
+    );
     println!("max ‖Δq̇‖:   {:.5} rad/s per cycle", result.max_dqdot);
     println!("success:    {}", result.success);
     if let Some(f) = &result.failure {

@@ -7,6 +7,11 @@
 //! - `t_c`: time during which the skin reports at least one contact (taxels
 //!   above the perception threshold);
 //! - `mean_e`: ‖e‖ of the trajectory task averaged over the whole run.
+//!
+//! And one the paper could not measure: `t_unsensed`, the simulator's ground
+//! truth of time during which a robot link without skin is inside an obstacle
+//! (a collision the controller cannot feel), so a lower `t_c` cannot hide
+//! collisions moved to unsensed parts of the arm.
 
 use crate::lockstep::{Lockstep, LockstepError};
 use crate::{Scene, SceneError, SimConfig};
@@ -75,6 +80,8 @@ pub struct RunResult {
     pub max_dqdot: f64,
     /// Largest ground-truth capsule penetration into a box, m.
     pub max_penetration: f64,
+    /// Ground truth: time with a link without skin inside a box, s.
+    pub t_unsensed: f64,
     /// Why the run failed, if it did.
     pub failure: Option<String>,
     /// Cycles run.
@@ -135,7 +142,8 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
 
     let mut records = Vec::new();
     let mut prev_cmd = vec![0.0; n];
-    let (mut t_c, mut e_sum, mut cycles, mut waypoints) = (0.0, 0.0, 0u64, 0usize);
+    let (mut t_c, mut t_unsensed, mut e_sum, mut cycles, mut waypoints) =
+        (0.0, 0.0, 0.0, 0u64, 0usize);
     let (mut max_dqdot, mut max_pen): (f64, f64) = (0.0, 0.0);
     let mut waypoint_pending = false;
     let mut next_progress = 1.0;
@@ -161,6 +169,9 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
         }
         let truth = ls.sim.ground_truth();
         max_pen = max_pen.max(truth.max_capsule_penetration);
+        if truth.unsensed_links != 0 {
+            t_unsensed += dt;
+        }
         if info.milestone {
             waypoints += 1;
             waypoint_pending = true;
@@ -224,6 +235,7 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
         waypoints,
         max_dqdot,
         max_penetration: max_pen,
+        t_unsensed,
         failure,
         cycles,
         records,

@@ -787,7 +787,10 @@ impl Runtime {
                     // check_output already refused what the composer would; keep
                     // the robot safe if the two ever disagree.
                     self.faults.bad_outputs += 1;
-                    refused = Some(Fault::TaskOutput { task: ti, what: OutputFault::NonFiniteReference });
+                    refused = Some(Fault::TaskOutput {
+                        task: ti,
+                        what: OutputFault::NonFiniteReference,
+                    });
                     break;
                 }
             }
