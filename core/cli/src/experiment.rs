@@ -124,8 +124,9 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         "| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success | unsensed contact [s] (ground truth) |\n",
     );
     table.push_str("|---|---|---|---|---|---|---|\n");
-    let mut csv =
-        String::from("start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs\n");
+    let mut csv = String::from(
+        "start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs,unsensed_mean,unsensed_std\n",
+    );
     for &start in &args.starts {
         for stack in &args.stacks {
             let runs: Vec<&RunResult> = results
