@@ -42,6 +42,10 @@ pub struct ExperimentArgs {
     /// Give up a run after this much simulated time, s.
     #[arg(long, default_value_t = 400.0)]
     pub timeout: f64,
+    /// Let obstacles push the arm back through a joint admittance with this
+    /// damping, N·m·s/rad (default: kinematic arm).
+    #[arg(long, default_value_t = f64::INFINITY)]
+    pub joint_damping: f64,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -74,6 +78,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                     seed: rep,
                     timeout: args.timeout,
                     record_every: if rep == 1 { 10 } else { 0 },
+                    joint_damping: args.joint_damping,
                 });
             }
         }

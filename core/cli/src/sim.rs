@@ -21,6 +21,10 @@ pub struct Target {
     /// Seed of the simulated sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Let obstacles push the arm back through a joint admittance with this
+    /// damping, N·m·s/rad (default: kinematic arm, obstacles never push back).
+    #[arg(long, default_value_t = f64::INFINITY)]
+    pub joint_damping: f64,
 }
 
 /// Arguments of `priostack sim`.
@@ -55,6 +59,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         seed: t.seed,
         timeout: args.timeout,
         record_every: 10,
+        joint_damping: t.joint_damping,
     };
     let result = experiment::run(&spec, |_| {})?;
     println!("stack:      {}", result.stack_name);

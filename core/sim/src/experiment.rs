@@ -34,6 +34,9 @@ pub struct RunSpec {
     pub timeout: f64,
     /// Record one time-series sample every this many cycles (0 = none).
     pub record_every: usize,
+    /// Contact compliance of the simulated arm ([`SimConfig::joint_damping`];
+    /// infinite = kinematic, the default).
+    pub joint_damping: f64,
 }
 
 /// One recorded instant (Fig. 6 signals).

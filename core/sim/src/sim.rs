@@ -2,6 +2,15 @@
 //! taxel and capsule penetrations into the compliant boxes, and renders skin
 //! and ToF frames at their own rates.
 //!
+//! Contact compliance (quasi-static, opt-in with a finite
+//! [`SimConfig::joint_damping`]; the default arm is kinematic): the boxes push back. Every penetrating
+//! capsule and taxel feels `f = stiffness · depth` along the box's outward
+//! normal; the arm is a joint admittance with damping `b`
+//! ([`SimConfig::joint_damping`]), so the applied velocity is
+//! `q̇ = q̇_cmd + Σ J_p(point)ᵀ f / b`, clamped to the velocity limits. Obstacles
+//! therefore impede and deviate the arm, and collisions the skin cannot sense
+//! (capsules without taxels) still have a physical effect.
+//!
 //! Every geometric query goes through parry3d (cuboids, capsules, rays); the
 //! only arithmetic done here is bounding-sphere culling and the sensor models.
 
@@ -56,6 +65,11 @@ pub struct SimConfig {
     pub skin_spread: f64,
     /// Skin frame rate, Hz.
     pub skin_rate_hz: f64,
+    /// Joint damping `b` of the contact admittance, N·m·s/rad (N·s/m for a prismatic
+    /// joint): a contact torque `τ` adds `τ / b` to the commanded joint velocity.
+    /// `f64::INFINITY` turns the compliance off (purely kinematic arm: obstacles never
+    /// push back).
+    pub joint_damping: f64,
 }
 
 impl Default for SimConfig {
@@ -75,6 +89,14 @@ impl Default for SimConfig {
             skin_stiffening: 0.005,
             skin_spread: 0.3,
             skin_rate_hz: 20.0,
+            // Off by default: the built-in simulator is kinematic (DESIGN §8). With
+            // b = 20 N·m·s/rad (`--joint-damping 20`), 1000 N/m boxes and lever arms of
+            // 0.3–0.6 m, a 1 cm capsule penetration pushes back at ≈ 0.2–0.4 rad/s, the
+            // order of the arm's task velocities. Explicit integration: per contact point
+            // the penetration shrinks by k·|J|²·dt/b ≈ 1000·0.5·0.001/20 = 2.5 % a step,
+            // so up to ≈ 40 taxels in one contact relax without overshoot (≈ 80 would
+            // oscillate); a 7.5 mm taxel pitch puts 10–20 taxels in a column contact.
+            joint_damping: f64::INFINITY,
         }
     }
 }
@@ -201,6 +223,8 @@ struct Skin {
     force: Vec<f64>,
     spread: Vec<f64>,
     raw: Vec<u16>,
+    /// Taxels inside a box at the latest skin frame (capacity: all taxels).
+    active: Vec<u32>,
     any_force: bool,
     sequence: u64,
     stamp: f64,
@@ -260,6 +284,12 @@ pub struct Simulator {
     /// fresh EPA (heap buffers) per deep-penetration query.
     simplex: VoronoiSimplex,
     epa: EPA,
+    /// Joint torque of the capsule contacts at the current `q`, N·m.
+    capsule_torque: Vec<f64>,
+    /// Joint torque of all contacts applied during the last step, N·m.
+    contact_torque: Vec<f64>,
+    /// 3 × dof point Jacobian workspace, row-major.
+    jac: Vec<f64>,
 }
 
 /// First hit (ray parameter, solid) of `ray` on the capsule `a`–`b` of radius `r`, within
@@ -304,19 +334,73 @@ pub(crate) fn cast_capsule(
     best
 }
 
-/// Penetration depth (≥ 0) of `cap` (base frame) into box `o`, by GJK and, when the
-/// shapes overlap, EPA in the caller's workspaces (what `query::contact` does inside).
-fn penetration(o: &Obstacle, cap: &Capsule, simplex: &mut VoronoiSimplex, epa: &mut EPA) -> f64 {
+/// A capsule's penetration into a box, base frame.
+#[derive(Clone, Copy)]
+struct Penetration {
+    /// Depth, metres (≥ 0; 0 without overlap).
+    depth: f64,
+    /// Midpoint between the box surface point and the deepest capsule point.
+    point: Point3<f64>,
+    /// The box's outward unit normal there (the direction the box pushes the capsule).
+    normal: Vector3<f64>,
+}
+
+const NO_PENETRATION: Penetration = Penetration {
+    depth: 0.0,
+    point: Point3::new(0.0, 0.0, 0.0),
+    normal: Vector3::new(0.0, 0.0, 0.0),
+};
+
+/// Penetration of `cap` (base frame) into box `o`, by GJK and, when the shapes
+/// overlap, EPA in the caller's workspaces (what `query::contact` does inside).
+fn penetration(
+    o: &Obstacle,
+    cap: &Capsule,
+    simplex: &mut VoronoiSimplex,
+    epa: &mut EPA,
+) -> Penetration {
     // Box frame ← base frame.
     let pos12 = o.iso.inverse();
     let dir = Unit::try_new(pos12.translation.vector, 1e-12).unwrap_or(Vector3::x_axis());
     simplex.reset(CSOPoint::from_shapes(&pos12, &o.shape, cap, &dir));
-    match gjk::closest_points(&pos12, &o.shape, cap, 0.0, true, simplex) {
-        GJKResult::ClosestPoints(p1, p2, n) => (-(p2 - p1).dot(&n)).max(0.0),
-        GJKResult::Intersection => epa
-            .closest_points(&pos12, &o.shape, cap, simplex)
-            .map_or(0.0, |(p1, p2, n)| (-(p2 - p1).dot(&n)).max(0.0)),
-        _ => 0.0,
+    let found = match gjk::closest_points(&pos12, &o.shape, cap, 0.0, true, simplex) {
+        GJKResult::ClosestPoints(p1, p2, n) => Some((p1, p2, n)),
+        GJKResult::Intersection => epa.closest_points(&pos12, &o.shape, cap, simplex),
+        _ => None,
+    };
+    match found {
+        // p1 (box surface), p2 (deepest capsule point) and n are in the box frame;
+        // overlapping, p2 − p1 points into the box, against the outward normal n.
+        Some((p1, p2, n)) => {
+            let depth = -(p2 - p1).dot(&n);
+            if depth > 0.0 {
+                Penetration {
+                    depth,
+                    point: o.iso * nalgebra::center(&p1, &p2),
+                    normal: o.iso.rotation * n.into_inner(),
+                }
+            } else {
+                NO_PENETRATION
+            }
+        }
+        None => NO_PENETRATION,
+    }
+}
+
+/// Adds `J_p(point)ᵀ f` of a point on `link` to `tau`, `jac` being a 3 × dof workspace.
+fn add_point_torque(
+    kin: &Kinematics,
+    model: &RobotModel,
+    link: usize,
+    point: &Point3<f64>,
+    f: &Vector3<f64>,
+    jac: &mut [f64],
+    tau: &mut [f64],
+) {
+    let dof = tau.len();
+    kin.point_jacobian(model, link, &point.coords, jac, dof, 1);
+    for (j, t) in tau.iter_mut().enumerate() {
+        *t += jac[j] * f.x + jac[dof + j] * f.y + jac[2 * dof + j] * f.z;
     }
 }
 
@@ -366,6 +450,12 @@ impl Simulator {
         non_negative("tof_noise_sigma", config.tof_noise_sigma)?;
         non_negative("tactile_noise_sigma", config.tactile_noise_sigma)?;
         non_negative("skin_sensitivity", config.skin_sensitivity)?;
+        if config.joint_damping.is_nan() || config.joint_damping <= 0.0 {
+            return Err(SimError::Config(format!(
+                "joint_damping must be > 0 (infinite: no contact compliance), got {}",
+                config.joint_damping
+            )));
+        }
         positive("skin_stiffening", config.skin_stiffening)?;
         if !(0.0..1.0).contains(&config.skin_spread) {
             return Err(SimError::Config(format!(
@@ -469,6 +559,9 @@ impl Simulator {
             tof_rng,
             simplex: VoronoiSimplex::new(),
             epa: EPA::new(),
+            capsule_torque: vec![0.0; dof],
+            contact_torque: vec![0.0; dof],
+            jac: vec![0.0; 3 * dof],
         };
         sim.warm_up_epa();
         sim.update_geometry();
@@ -553,6 +646,7 @@ impl Simulator {
             force: vec![0.0; n],
             spread: vec![0.0; n],
             raw: vec![cal.baseline(); n],
+            active: Vec::with_capacity(n),
             any_force: false,
             sequence: 0,
             stamp: 0.0,
@@ -657,11 +751,24 @@ impl Simulator {
         &self.config
     }
 
+    /// Joint torque of the box contacts applied during the last step, N·m (zeros
+    /// with the compliance off, [`SimConfig::joint_damping`] infinite).
+    pub fn contact_torque(&self) -> &[f64] {
+        &self.contact_torque
+    }
+
+    /// Whether the boxes push back ([`SimConfig::joint_damping`] finite).
+    pub fn compliant(&self) -> bool {
+        self.config.joint_damping.is_finite()
+    }
+
     /// Advances one `dt` with the commanded joint velocity: non-finite entries
-    /// count as 0, each joint is limited to its velocity limit, `q` integrates
-    /// explicitly and is clamped to the position limits (the applied velocity,
-    /// [`Simulator::qdot`], reflects the clamping). Then contacts are updated
-    /// and sensor frames rendered when their period has elapsed. Allocation-free.
+    /// count as 0, each joint is limited to its velocity limit; with the contact
+    /// compliance on, the contact torque at the current `q` over the joint damping
+    /// is added and the sum limited again. `q` integrates explicitly and is clamped
+    /// to the position limits (the applied velocity, [`Simulator::qdot`], reflects
+    /// the clamping). Then contacts are updated and sensor frames rendered when
+    /// their period has elapsed. Allocation-free.
     ///
     /// # Panics
     /// If `qdot_cmd.len() != self.model().dof()`.
@@ -673,18 +780,27 @@ impl Simulator {
             qdot_cmd.len(),
             self.q.len()
         );
+        let compliant = self.compliant();
+        if compliant {
+            self.update_contact_torque();
+        }
         let dt = self.config.dt;
+        let inv_b = 1.0 / self.config.joint_damping;
         let limits = self.model.limits();
         for (j, (&cmd, (q, qdot))) in qdot_cmd
             .iter()
             .zip(self.q.iter_mut().zip(self.qdot.iter_mut()))
             .enumerate()
         {
-            let v = if cmd.is_finite() {
-                cmd.clamp(-limits.qd_max[j], limits.qd_max[j])
+            let lim = limits.qd_max[j];
+            let mut v = if cmd.is_finite() {
+                cmd.clamp(-lim, lim)
             } else {
                 0.0
             };
+            if compliant {
+                v = (v + self.contact_torque[j] * inv_b).clamp(-lim, lim);
+            }
             let next = (*q + v * dt).clamp(limits.q_min[j], limits.q_max[j]);
             *qdot = (next - *q) / dt;
             *q = next;
@@ -696,11 +812,58 @@ impl Simulator {
         self.render_due();
     }
 
-    /// Frames, capsules and capsule penetrations at the current `q`.
+    /// Contact torque at the current `q`: the capsules' (from the last geometry
+    /// update) plus that of the taxels inside a box at the latest skin frame, whose
+    /// depths are re-evaluated here. Re-evaluating them every step matters: a
+    /// force held over a 50 ms skin period would push the arm far past the box
+    /// surface and chatter; the skin frame only decides which taxels to look at
+    /// (a taxel entering a box between frames is caught by its capsule meanwhile).
+    fn update_contact_torque(&mut self) {
+        self.contact_torque.copy_from_slice(&self.capsule_torque);
+        let Some(skin) = &self.skin else { return };
+        let frames = self.kin.frames();
+        for &i in &skin.active {
+            let i = i as usize;
+            let link = skin.link[i];
+            let p = frames[link] * skin.position[i];
+            let mut f = Vector3::zeros();
+            for o in &self.obstacles {
+                if !o.aabb.contains_local_point(&p) {
+                    continue;
+                }
+                let proj = o.shape.project_point(&o.iso, &p, false);
+                if proj.is_inside {
+                    // proj.point − p: depth times the outward normal at the nearest face.
+                    f += (proj.point - p) * o.stiffness;
+                }
+            }
+            if f != Vector3::zeros() {
+                add_point_torque(
+                    &self.kin,
+                    &self.model,
+                    link,
+                    &p,
+                    &f,
+                    &mut self.jac,
+                    &mut self.contact_torque,
+                );
+            }
+        }
+    }
+
+    /// Frames, capsules, capsule penetrations and (compliance on) their joint torque
+    /// at the current `q`.
     fn update_geometry(&mut self) {
         self.kin.update(&self.model, &self.q);
         self.kin.world_capsules(&self.model, &mut self.capsules);
-        for (c, depth) in self.capsules.iter().zip(self.capsule_depth.iter_mut()) {
+        let compliant = self.compliant();
+        self.capsule_torque.fill(0.0);
+        for (k, (c, depth)) in self
+            .capsules
+            .iter()
+            .zip(self.capsule_depth.iter_mut())
+            .enumerate()
+        {
             *depth = 0.0;
             let cap = Capsule::new(c.0, c.1, c.2);
             let aabb = cap.aabb(&Isometry3::identity());
@@ -708,7 +871,20 @@ impl Simulator {
                 if !aabb.intersects(&o.aabb) {
                     continue;
                 }
-                *depth = depth.max(penetration(o, &cap, &mut self.simplex, &mut self.epa));
+                let pen = penetration(o, &cap, &mut self.simplex, &mut self.epa);
+                *depth = depth.max(pen.depth);
+                if compliant && pen.depth > 0.0 {
+                    let f = pen.normal * (o.stiffness * pen.depth);
+                    add_point_torque(
+                        &self.kin,
+                        &self.model,
+                        self.model.capsules()[k].link,
+                        &pen.point,
+                        &f,
+                        &mut self.jac,
+                        &mut self.capsule_torque,
+                    );
+                }
             }
         }
     }
@@ -718,6 +894,7 @@ impl Simulator {
     fn update_taxels(&mut self) {
         if let Some(skin) = &mut self.skin {
             skin.any_force = false;
+            skin.active.clear();
             let frames = self.kin.frames();
             for g in &skin.groups {
                 let f = &frames[g.link];
@@ -750,6 +927,10 @@ impl Simulator {
                     }
                     skin.depth[i] = depth;
                     skin.force[i] = force;
+                    if depth > 0.0 {
+                        // Within the capacity (all taxels): never reallocates.
+                        skin.active.push(i as u32);
+                    }
                     skin.any_force |= force > 0.0;
                 }
             }

@@ -614,3 +614,124 @@ fn one_subray_per_zone_is_the_perception_zone_direction() {
         }
     }
 }
+
+/// A box pressed `depth` deep into the skin at forearm taxel 300 (as in
+/// `pressing_the_forearm_into_a_box_raises_nearby_taxels`), compliance `b`.
+fn forearm_press(depth: f64, b: f64) -> Simulator {
+    let (p, n) = taxel_world(300);
+    let c = p + n * (0.05 - depth);
+    let bx = SceneBox {
+        name: "b".into(),
+        center: [c.x, c.y, c.z],
+        half_extents: [0.02, 0.02, 0.05],
+        rpy: box_facing("b", p, -n, -depth, [0.02, 0.02, 0.05]).rpy,
+        stiffness: 1000.0,
+    };
+    sim(
+        vec![bx],
+        SimConfig {
+            joint_damping: b,
+            ..quiet()
+        },
+    )
+}
+
+/// Capsule penetration after `steps` steps at rest (zero command).
+fn settle(s: &mut Simulator, steps: usize) -> f64 {
+    let zero = [0.0; 7];
+    for _ in 0..steps {
+        s.step(&zero);
+    }
+    s.ground_truth().max_capsule_penetration
+}
+
+#[test]
+fn a_box_pressed_into_the_forearm_pushes_the_arm_out() {
+    // 12 mm into the skin: 8 mm into the forearm capsule.
+    let depth = 0.012;
+    let initial = forearm_press(depth, f64::INFINITY)
+        .ground_truth()
+        .max_capsule_penetration;
+    assert!((initial - (depth - crate::layout::SKIN_OFFSET)).abs() < 1e-6);
+
+    // Kinematic arm: nothing moves, the penetration stays.
+    let mut rigid = forearm_press(depth, f64::INFINITY);
+    assert!(!rigid.compliant());
+    assert_eq!(settle(&mut rigid, 200), initial);
+    assert_eq!(rigid.q(), &Q0[..]);
+    assert!(rigid.contact_torque().iter().all(|&t| t == 0.0));
+
+    // Compliant arm: pushed out, faster the softer the joints.
+    let mut after = vec![];
+    for b in [200.0, 50.0, 20.0] {
+        let mut s = forearm_press(depth, b);
+        assert!(s.compliant());
+        let d50 = settle(&mut s, 50);
+        // The first step applied the contact torque of the start pose.
+        let tau = s.contact_torque();
+        assert!(tau.iter().any(|t| t.abs() > 0.1), "b {b}: {tau:?}");
+        let d = settle(&mut s, 150);
+        assert!(d50 < initial, "b {b}: {d50} not below {initial}");
+        assert!(d <= d50, "b {b}: penetration grew back {d50} → {d}");
+        after.push(d);
+    }
+    assert!(after[0] > after[1] && after[1] > after[2], "{after:?}");
+    // b = 20 N·m·s/rad: the 8 mm capsule penetration is gone within 0.2 s.
+    assert!(after[2] < 0.2 * initial, "{after:?}");
+}
+
+#[test]
+fn contact_torque_is_the_jacobian_transpose_of_the_box_force() {
+    // Virtual work: a small joint motion δq along the contact torque τ changes the
+    // elastic energy Σ k·d²/2 by −τ·δq (f = k·d pushes along the outward normal).
+    // Only the capsule is compared here (no skin), where the energy is exact.
+    let m = model();
+    let mut k = Kinematics::new(&m);
+    k.update(&m, &Q0);
+    let l3 = m.link_index("panda_link3").unwrap();
+    let c = k.frames()[l3] * Point3::new(0.05, 0.0, -0.145);
+    let b = SceneBox {
+        name: "b".into(),
+        center: [c.x, c.y, c.z],
+        half_extents: [0.03, 0.03, 0.03],
+        rpy: [0.0; 3],
+        stiffness: 1000.0,
+    };
+    let make = |q: &[f64]| {
+        let mut sc = scene(vec![b.clone()]);
+        sc.starts[0].q = q.to_vec();
+        let cfg = SimConfig {
+            joint_damping: 1e12,
+            ..quiet()
+        };
+        Simulator::new(m.clone(), sc, None, None, 0, cfg).unwrap()
+    };
+    let mut s = make(&Q0);
+    let d0 = s.ground_truth().max_capsule_penetration;
+    assert!(d0 > 0.005, "{d0}");
+    // Stepping with b = 1e12 moves q by ~1e-15: τ is that of Q0.
+    s.step(&[0.0; 7]);
+    let tau = s.contact_torque().to_vec();
+    let norm = tau.iter().map(|t| t * t).sum::<f64>().sqrt();
+    assert!(norm > 1.0, "{tau:?}");
+    let h = 1e-5;
+    let q1: Vec<f64> = Q0.iter().zip(&tau).map(|(q, t)| q + h * t / norm).collect();
+    let d1 = make(&q1).ground_truth().max_capsule_penetration;
+    let de = 500.0 * (d1 * d1 - d0 * d0);
+    let predicted = -norm * h;
+    assert!(
+        (de - predicted).abs() < 0.02 * predicted.abs(),
+        "energy change {de}, −τ·δq {predicted}"
+    );
+}
+
+#[test]
+fn joint_damping_must_be_positive() {
+    for b in [0.0, -1.0, f64::NAN] {
+        let cfg = SimConfig {
+            joint_damping: b,
+            ..quiet()
+        };
+        assert!(Simulator::new(model(), scene(vec![]), None, None, 0, cfg).is_err());
+    }
+}

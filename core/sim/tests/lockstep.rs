@@ -97,6 +97,7 @@ fn short_run(seed: u64) -> experiment::RunResult {
         seed,
         timeout: 3.0,
         record_every: 20,
+        joint_damping: f64::INFINITY,
     };
     // Plugins come from this build, not from wherever the stack says.
     unsafe_env_plugin_path();
@@ -115,7 +116,9 @@ fn same_seed_same_run_other_seed_other_run() {
     let a = short_run(7);
     let b = short_run(7);
     let c = short_run(8);
-    assert_eq!(a.records, b.records, "same seed, same time series");
+    // Debug text compares NaN (no obstacle in view) equal to itself.
+    let series = |r: &experiment::RunResult| format!("{:?}", r.records);
+    assert_eq!(series(&a), series(&b), "same seed, same time series");
     assert_eq!((a.t, a.t_c, a.mean_e), (b.t, b.t_c, b.mean_e));
     assert_ne!(
         a.records, c.records,
