@@ -31,6 +31,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let config = SimConfig {
         seed: t.seed,
         dt: runtime.dt(),
+        joint_damping: t.joint_damping,
         ..SimConfig::default()
     };
     let mut ls = Lockstep::new(runtime, scene, t.start as usize - 1, config)?;

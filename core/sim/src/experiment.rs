@@ -129,6 +129,7 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
     let config = SimConfig {
         seed: spec.seed,
         dt: runtime.dt(),
+        joint_damping: spec.joint_damping,
         ..SimConfig::default()
     };
     let mut ls = Lockstep::new(runtime, scene, spec.start, config)?;
