@@ -42,9 +42,9 @@ pub struct ExperimentArgs {
     /// Give up a run after this much simulated time, s.
     #[arg(long, default_value_t = 400.0)]
     pub timeout: f64,
-    /// Let obstacles push the arm back through a joint admittance with this
-    /// damping, N·m·s/rad (default: kinematic arm).
-    #[arg(long, default_value_t = f64::INFINITY)]
+    /// Damping of the simulated arm's contact admittance, N·m·s/rad: obstacles
+    /// push the arm back by contact torque / damping (`inf`: kinematic arm).
+    #[arg(long, default_value_t = 20.0)]
     pub joint_damping: f64,
 }
 

@@ -21,9 +21,9 @@ pub struct Target {
     /// Seed of the simulated sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Let obstacles push the arm back through a joint admittance with this
-    /// damping, N·m·s/rad (default: kinematic arm, obstacles never push back).
-    #[arg(long, default_value_t = f64::INFINITY)]
+    /// Damping of the simulated arm's contact admittance, N·m·s/rad: obstacles
+    /// push the arm back by contact torque / damping (`inf`: kinematic arm).
+    #[arg(long, default_value_t = 20.0)]
     pub joint_damping: f64,
 }
 

@@ -35,7 +35,7 @@ pub struct RunSpec {
     /// Record one time-series sample every this many cycles (0 = none).
     pub record_every: usize,
     /// Contact compliance of the simulated arm ([`SimConfig::joint_damping`];
-    /// infinite = kinematic, the default).
+    /// infinite = kinematic).
     pub joint_damping: f64,
 }
 

@@ -2,8 +2,8 @@
 //! taxel and capsule penetrations into the compliant boxes, and renders skin
 //! and ToF frames at their own rates.
 //!
-//! Contact compliance (quasi-static, opt-in with a finite
-//! [`SimConfig::joint_damping`]; the default arm is kinematic): the boxes push back. Every penetrating
+//! Contact compliance (quasi-static; [`SimConfig::joint_damping`], infinite =
+//! purely kinematic arm): the boxes push back. Every penetrating
 //! capsule and taxel feels `f = stiffness · depth` along the box's outward
 //! normal; the arm is a joint admittance with damping `b`
 //! ([`SimConfig::joint_damping`]), so the applied velocity is
@@ -89,14 +89,15 @@ impl Default for SimConfig {
             skin_stiffening: 0.005,
             skin_spread: 0.3,
             skin_rate_hz: 20.0,
-            // Off by default: the built-in simulator is kinematic (DESIGN §8). With
-            // b = 20 N·m·s/rad (`--joint-damping 20`), 1000 N/m boxes and lever arms of
-            // 0.3–0.6 m, a 1 cm capsule penetration pushes back at ≈ 0.2–0.4 rad/s, the
-            // order of the arm's task velocities. Explicit integration: per contact point
-            // the penetration shrinks by k·|J|²·dt/b ≈ 1000·0.5·0.001/20 = 2.5 % a step,
-            // so up to ≈ 40 taxels in one contact relax without overshoot (≈ 80 would
-            // oscillate); a 7.5 mm taxel pitch puts 10–20 taxels in a column contact.
-            joint_damping: f64::INFINITY,
+            // b = 20 N·m·s/rad: with 1000 N/m boxes and lever arms of 0.3–0.6 m a 1 cm
+            // capsule penetration pushes back at ≈ 0.2–0.4 rad/s, the order of the arm's
+            // task velocities, so obstacles impede and deviate the arm as they do a real
+            // one (`f64::INFINITY` = purely kinematic arm). Explicit integration: per
+            // contact point the penetration shrinks by k·|J|²·dt/b ≈ 1000·0.5·0.001/20 =
+            // 2.5 % a step, so up to ≈ 40 taxels in one contact relax without overshoot
+            // (≈ 80 would oscillate); a 7.5 mm taxel pitch puts 10–20 taxels in a
+            // column contact.
+            joint_damping: 20.0,
         }
     }
 }

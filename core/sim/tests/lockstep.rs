@@ -48,8 +48,10 @@ fn force_after(name: &str, body: &str, seconds: f64) -> (f64, f64) {
         rt,
         pressing_scene(),
         0,
+        // A kinematic arm, so only the controller can relieve the press.
         SimConfig {
             seed: 3,
+            joint_damping: f64::INFINITY,
             ..SimConfig::default()
         },
     )
