@@ -394,6 +394,10 @@ impl Runtime {
     pub fn dt(&self) -> f64 {
         self.dt
     }
+    /// Time of the last cycle, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
     /// Cycles run.
     pub fn cycles(&self) -> u64 {
         self.cycle
