@@ -3,11 +3,8 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::path::PathBuf;
 
-use priostack_engine::perception::{SkinCalibration, TofCalibration};
-use priostack_engine::robot::RobotModel;
-use priostack_sim::{Scene, SimConfig, Simulator};
+use priostack_sim::{SimConfig, Simulator};
 
 struct Counting;
 
@@ -42,26 +39,10 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn repo(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
-}
+mod common;
 
 fn run(with_contact: bool) {
-    let model = RobotModel::from_urdf_file(
-        &repo("configs/robots/panda.urdf"),
-        "panda_link0",
-        "panda_tcp",
-    )
-    .unwrap();
-    let skin =
-        SkinCalibration::load(&repo("configs/skins/panda.toml"), &|n| model.link_index(n)).unwrap();
-    let tof = TofCalibration::load(&repo("configs/sensors/tof_ring.toml"), &|n| {
-        model.link_index(n)
-    })
-    .unwrap();
-    let mut scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
+    let (model, skin, tof, mut scene) = common::shipped();
     // A box around the forearm and hand so taxels and capsules penetrate during the run.
     if with_contact {
         scene.boxes.push(priostack_sim::SceneBox {

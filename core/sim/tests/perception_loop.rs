@@ -2,8 +2,6 @@
 //! where the arm is pressed, the ToF ring yields the obstacle next to the elbow
 //! and not the robot's own body.
 
-use std::path::PathBuf;
-
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::Cuboid;
@@ -13,27 +11,10 @@ use priostack_engine::perception::{SkinCalibration, TactileFrameRef, TofCalibrat
 use priostack_engine::robot::RobotModel;
 use priostack_sim::{Scene, SceneBox, SimConfig, Simulator};
 
-fn repo(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
-}
+mod common;
 
 fn load() -> (RobotModel, SkinCalibration, TofCalibration, Scene) {
-    let model = RobotModel::from_urdf_file(
-        &repo("configs/robots/panda.urdf"),
-        "panda_link0",
-        "panda_tcp",
-    )
-    .unwrap();
-    let skin =
-        SkinCalibration::load(&repo("configs/skins/panda.toml"), &|n| model.link_index(n)).unwrap();
-    let tof = TofCalibration::load(&repo("configs/sensors/tof_ring.toml"), &|n| {
-        model.link_index(n)
-    })
-    .unwrap();
-    let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
-    (model, skin, tof, scene)
+    common::shipped()
 }
 
 #[test]

@@ -55,3 +55,25 @@ pub fn temp_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
+
+/// The shipped Panda set-up: model (base → TCP), skin and ToF calibrations, and
+/// the pick-and-place scene.
+pub fn shipped() -> (
+    priostack_engine::robot::RobotModel,
+    priostack_engine::perception::SkinCalibration,
+    priostack_engine::perception::TofCalibration,
+    priostack_sim::Scene,
+) {
+    use priostack_engine::perception::{SkinCalibration, TofCalibration};
+    let model = priostack_engine::robot::RobotModel::from_urdf_file(
+        &repo("configs/robots/panda.urdf"),
+        "panda_link0",
+        "panda_tcp",
+    )
+    .unwrap();
+    let link = |n: &str| model.link_index(n);
+    let skin = SkinCalibration::load(&repo("configs/skins/panda.toml"), &link).unwrap();
+    let tof = TofCalibration::load(&repo("configs/sensors/tof_ring.toml"), &link).unwrap();
+    let scene = priostack_sim::Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
+    (model, skin, tof, scene)
+}
