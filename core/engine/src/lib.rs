@@ -6,10 +6,14 @@
 //! - [`config`]: the TOML stack file, with file:line:column errors.
 //! - [`host`]: loads task plugins through the versioned C ABI.
 //! - [`cycle`]: one control cycle wiring all of the above in caller-owned buffers.
+//! - [`wire`]: the byte layout of every topic (joint state, command, tactile, ToF).
+//! - [`io`]: the transport traits (`Subscriber`, `Publisher`) and input ports.
 
 pub mod compose;
 pub mod config;
 pub mod cycle;
 pub mod host;
+pub mod io;
 pub mod perception;
 pub mod robot;
+pub mod wire;
