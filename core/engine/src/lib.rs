@@ -7,6 +7,7 @@
 //! - [`host`]: loads task plugins through the versioned C ABI.
 //! - [`cycle`]: one control cycle wiring all of the above in caller-owned buffers.
 //! - [`wire`]: the byte layout of every topic (joint state, command, tactile, ToF).
+//! - [`monitor`]: snapshots of the running controller, handed off without blocking.
 //! - [`io`]: the transport traits (`Subscriber`, `Publisher`) and input ports.
 
 pub mod compose;
@@ -14,6 +15,7 @@ pub mod config;
 pub mod cycle;
 pub mod host;
 pub mod io;
+pub mod monitor;
 pub mod perception;
 pub mod robot;
 pub mod wire;

@@ -5,13 +5,15 @@
 //! The stack file is used unchanged: whatever transport an input declares,
 //! in lockstep a `tactile` input reads the simulated skin and a `tof` input the
 //! simulated ToF ring, both generated from the same calibration files the
-//! perception reads.
+//! perception reads, and a `joint_state` input gets the simulated arm's state
+//! encoded exactly as `priostack sim-robot` publishes it.
 
 use crate::{Scene, SimConfig, SimError, Simulator};
 use priostack_abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
 use priostack_engine::config::InputKind;
 use priostack_engine::cycle::{InputSample, Runtime, SampleData, Status};
 use priostack_engine::perception::{SkinCalibration, TofCalibration};
+use priostack_engine::wire::{self, AlignedBuf, Stamper};
 
 /// Most inputs a lockstep run can feed (sample slots live on the stack).
 pub const MAX_INPUTS: usize = 16;
@@ -48,6 +50,8 @@ pub struct Lockstep {
     /// The controller.
     pub runtime: Runtime,
     sources: Vec<InputKind>,
+    state: AlignedBuf,
+    stamper: Stamper,
 }
 
 /// What one lockstep step observed (after the command was applied).
@@ -113,11 +117,14 @@ impl Lockstep {
                 _ => {}
             }
         }
+        let dof = model.dof();
         let sim = Simulator::new(model, scene, skin, tof, start, config)?;
         Ok(Lockstep {
             sim,
             runtime,
             sources: kinds.into_iter().map(|(_, k)| k).collect(),
+            state: AlignedBuf::with_capacity(wire::joint_state_len(dof)),
+            stamper: Stamper::new(1),
         })
     }
 
@@ -133,6 +140,15 @@ impl Lockstep {
     /// run one runtime cycle at the simulator's time.
     pub fn control(&mut self) -> Result<StepInfo, LockstepError> {
         let time = self.sim.time();
+        let state_seq = self.stamper.next_sequence();
+        if self.sources.contains(&InputKind::JointState) {
+            let stamp_ns = (time * 1e9).round() as u64;
+            let n = self
+                .stamper
+                .joint_state(self.state.spare(), stamp_ns, self.sim.q(), self.sim.qdot())
+                .expect("buffer sized for this robot");
+            self.state.set_len(n);
+        }
         let mut samples: [Option<InputSample<'_>>; MAX_INPUTS] = [None; MAX_INPUTS];
         for (slot, kind) in samples.iter_mut().zip(&self.sources) {
             *slot = match kind {
@@ -149,7 +165,12 @@ impl Lockstep {
                         status: s.status,
                     },
                 }),
-                _ => None,
+                InputKind::JointState => Some(InputSample {
+                    sequence: state_seq,
+                    stamp: time,
+                    data: SampleData::Bytes(self.state.as_bytes()),
+                }),
+                InputKind::Bytes => None,
             };
         }
         let n = self.sources.len();

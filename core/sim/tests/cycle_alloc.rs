@@ -7,6 +7,7 @@
 mod common;
 
 use common::{repo, runtime};
+use priostack_engine::monitor::CycleTimes;
 use priostack_sim::lockstep::Lockstep;
 use priostack_sim::{Scene, SimConfig};
 use std::ffi::c_void;
@@ -139,9 +140,22 @@ fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
     let (mut cycles, mut skin_frames, mut tof_frames, mut contact_cycles, mut obstacle_cycles) =
         (0u64, 0, 0, 0, 0);
     let (mut last_skin, mut last_tof) = (None, None);
+    let (skin_input, tof_input) = (
+        ls.runtime.input_index("skin").unwrap(),
+        ls.runtime.input_index("tof").unwrap(),
+    );
+    // Monitoring is fed from the cycle too, at a high rate so that it is
+    // exercised often; it must not allocate either.
+    let (mut mon, mut mon_rx) = priostack_engine::monitor::channel(&ls.runtime, 200.0, 4);
+    let mut snapshots = 0;
     while ls.sim.time() < 15.0 {
         // Only the controller's half is counted: the simulator is the plant.
-        counted(|| ls.control().map(|_| ()).unwrap());
+        counted(|| {
+            ls.control().map(|_| ()).unwrap();
+            mon.offer(&ls.runtime, ls.sim.q(), CycleTimes::default);
+        });
+        // The monitoring thread's work (JSON) is not the cycle's.
+        snapshots += usize::from(mon_rx.next_json().is_some());
         ls.actuate();
         cycles += 1;
         let skin = ls.sim.tactile().map(|s| s.sequence);
@@ -149,8 +163,8 @@ fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
         skin_frames += usize::from(skin != last_skin);
         tof_frames += usize::from(tof != last_tof);
         (last_skin, last_tof) = (skin, tof);
-        contact_cycles += usize::from(!ls.runtime.contacts(0).is_empty());
-        obstacle_cycles += usize::from(!ls.runtime.obstacles(1).is_empty());
+        contact_cycles += usize::from(!ls.runtime.contacts(skin_input).is_empty());
+        obstacle_cycles += usize::from(!ls.runtime.obstacles(tof_input).is_empty());
     }
     let allocs = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(allocs, 0, "{allocs} allocations in {cycles} cycles");
@@ -159,6 +173,11 @@ fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
         "perception ran: {skin_frames} skin, {tof_frames} ToF frames"
     );
     assert!(obstacle_cycles > 0, "the window includes obstacles");
+    assert_eq!(
+        snapshots as u64,
+        cycles.div_ceil(5),
+        "one snapshot every 5 cycles"
+    );
     println!(
         "0 allocations in {cycles} cycles ({contact_cycles} with contacts, {obstacle_cycles} with obstacles)"
     );

@@ -82,6 +82,17 @@ pub enum Transport {
     Zenoh,
 }
 
+impl Transport {
+    /// The spelling used in stack files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Transport::Sim => "sim",
+            Transport::Iceoryx2 => "iceoryx2",
+            Transport::Zenoh => "zenoh",
+        }
+    }
+}
+
 /// What an input carries, which decides the perception applied to it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -331,6 +342,15 @@ impl Default for MonitorSection {
     }
 }
 
+/// `[zenoh]`: the zenoh session used by zenoh inputs, outputs and monitoring.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ZenohSection {
+    /// A zenoh JSON5 configuration file, resolved, exists; `None` = the
+    /// built-in default (peer listening on `tcp/127.0.0.1:7447`, no multicast
+    /// scouting, as `configs/zenoh/peer.json5`).
+    pub config: Option<PathBuf>,
+}
+
 /// A loaded and validated stack file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stack {
@@ -358,6 +378,8 @@ pub struct Stack {
     pub output: OutputSection,
     /// `[monitor]`.
     pub monitor: MonitorSection,
+    /// `[zenoh]`.
+    pub zenoh: ZenohSection,
 }
 
 impl Stack {

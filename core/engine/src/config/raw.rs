@@ -28,6 +28,8 @@ pub(super) struct RawStack {
     pub output: Spanned<RawOutput>,
     #[serde(default)]
     pub monitor: Option<Spanned<RawMonitor>>,
+    #[serde(default)]
+    pub zenoh: Option<Spanned<RawZenoh>>,
 }
 
 #[derive(Deserialize, Debug)]
@@ -110,4 +112,10 @@ pub(super) struct RawMonitor {
     pub key_prefix: Option<Spanned<String>>,
     pub rate_hz: Option<Spanned<f64>>,
     pub allow_remote_writes: Option<bool>,
+}
+
+#[derive(Deserialize, Debug)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawZenoh {
+    pub config: Option<Spanned<String>>,
 }

@@ -280,6 +280,7 @@ fn regions(root: &DeTable) -> Vec<(Range<usize>, String)> {
             "limits",
             "output",
             "monitor",
+            "zenoh",
         ];
         if known.contains(&key.as_ref()) {
             let mut r = extent(v);
@@ -481,6 +482,13 @@ pub(super) fn load(text: &str, path: &Path) -> Result<Stack> {
         }
     };
 
+    let zenoh = match raw.zenoh.as_ref().and_then(|z| z.get_ref().config.as_ref()) {
+        None => ZenohSection::default(),
+        Some(c) => ZenohSection {
+            config: Some(ctx.existing_file(c, "[zenoh]", "config")?),
+        },
+    };
+
     Ok(Stack {
         path: path.to_path_buf(),
         text: text.to_owned(),
@@ -494,6 +502,7 @@ pub(super) fn load(text: &str, path: &Path) -> Result<Stack> {
         limits,
         output,
         monitor,
+        zenoh,
     })
 }
 

@@ -336,6 +336,23 @@ impl Runtime {
             .iter()
             .map(|t| (t.instance.plugin().name(), t.instance.plugin().version()))
     }
+
+    /// (task name, plugin name, plugin version) in priority order.
+    pub fn task_plugins_versions(&self) -> impl Iterator<Item = (&str, &str, &str)> {
+        self.tasks.iter().map(|t| {
+            (
+                t.name.as_str(),
+                t.instance.plugin().name(),
+                t.instance.plugin().version(),
+            )
+        })
+    }
+
+    /// Index of the input called `name` (in [`Runtime::input_names`] order).
+    pub fn input_index(&self, name: &str) -> Option<usize> {
+        self.inputs.iter().position(|i| i.name == name)
+    }
+
     /// Per-task reports of the last cycle, in priority order.
     pub fn task_reports(&self) -> impl Iterator<Item = &TaskReport> {
         self.tasks.iter().map(|t| &t.report)
@@ -409,55 +426,7 @@ impl Runtime {
 
     /// A human-readable description of a fault, naming the task or input.
     pub fn describe_fault(&self, fault: &Fault) -> String {
-        let task = |i: usize| {
-            self.tasks.get(i).map_or_else(
-                || format!("task #{i}"),
-                |t| {
-                    format!(
-                        "task `{}` (plugin {} {})",
-                        t.name,
-                        t.instance.plugin().name(),
-                        t.instance.plugin().version()
-                    )
-                },
-            )
-        };
-        let input = |i: usize| {
-            self.inputs
-                .get(i)
-                .map_or_else(|| format!("input #{i}"), |s| format!("input `{}`", s.name))
-        };
-        match *fault {
-            Fault::TaskError { task: t, status } => {
-                let kind = if status == priostack_abi::PS_ERR_PANIC {
-                    "panicked"
-                } else {
-                    "failed"
-                };
-                format!("{}: update {kind} (status {status})", task(t))
-            }
-            Fault::TaskOutput { task: t, what } => {
-                format!("{}: output rejected: {what:?}", task(t))
-            }
-            Fault::StaleInput { input: i, age } => {
-                let max = self.inputs.get(i).map_or(0.0, |s| s.max_age * 1e3);
-                if age.is_finite() {
-                    format!(
-                        "{}: stale ({:.0} ms old, max_age_ms = {max:.0})",
-                        input(i),
-                        age * 1e3
-                    )
-                } else {
-                    format!("{}: no sample received (max_age_ms = {max:.0})", input(i))
-                }
-            }
-            Fault::RejectedSample { input: i, why } => {
-                format!("{}: sample refused: {why:?}", input(i))
-            }
-            Fault::BadState => "joint state not finite or of the wrong length".into(),
-            Fault::BadCommand => "composed command not finite".into(),
-            Fault::Requested => "stop requested".into(),
-        }
+        crate::monitor::Names::of(self).describe(fault)
     }
 
     /// Begin a safe stop (latched).

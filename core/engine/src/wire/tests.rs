@@ -95,7 +95,7 @@ fn decode_refuses_every_kind_of_bad_message() {
         decode(&b.as_bytes()[..20], MsgType::Tactile),
         Err(DecodeError::TooShort { len: 20, .. })
     ));
-    let mut tampered = |at: usize, val: u8| {
+    let tampered = |at: usize, val: u8| {
         let mut m = good.clone();
         m[at] = val;
         let mut a = AlignedBuf::with_capacity(m.len());

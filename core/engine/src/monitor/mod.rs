@@ -1,0 +1,503 @@
+//! Monitoring: what a running controller tells the outside world, without the
+//! control cycle ever waiting for it.
+//!
+//! The cycle thread holds a [`MonitorTx`]; at the configured rate it takes a
+//! free [`Snapshot`] from a bounded lock-free pool, fills it in place (its
+//! buffers were sized at start-up, so nothing is allocated) and hands it to
+//! the [`MonitorRx`] side. A monitoring thread turns snapshots into JSON
+//! ([`Snapshot::to_json`], schema [`SCHEMA`], documented in
+//! `docs/MONITORING.md`) and publishes them, then returns them to the pool.
+//! When the pool is empty (a slow consumer), the cycle drops the snapshot and
+//! counts it ([`MonitorTx::dropped`]); it never blocks.
+
+use crate::cycle::{CycleStats, Fault, Faults, Runtime, Status, TaskReport};
+use priostack_abi::{PsContact, PsObstacle};
+use serde_json::{Value, json};
+
+/// Schema identifier carried by every monitoring message.
+pub const SCHEMA: &str = "priostack.monitor/1";
+/// Most contacts / obstacles one snapshot carries per input (the rest are
+/// counted, not listed).
+pub const MAX_LISTED: usize = 32;
+
+/// Cycle-time figures carried by a snapshot.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CycleTimes {
+    /// Median cycle time, µs.
+    pub p50_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// Longest, µs.
+    pub max_us: f64,
+    /// The last cycle, µs.
+    pub last_us: f64,
+    /// Periods missed by the pacer.
+    pub overruns: u64,
+    /// Cycles measured.
+    pub cycles: u64,
+}
+
+impl CycleTimes {
+    /// From a cycle-time histogram and the pacer's overrun count.
+    pub fn from_stats(stats: &CycleStats, last_ns: u64, overruns: u64) -> CycleTimes {
+        CycleTimes {
+            p50_us: stats.quantile_us(0.5),
+            p99_us: stats.quantile_us(0.99),
+            max_us: stats.max_ns() as f64 / 1e3,
+            last_us: last_ns as f64 / 1e3,
+            overruns,
+            cycles: stats.count(),
+        }
+    }
+}
+
+/// The controller's state at one cycle, in buffers sized at start-up.
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    /// Runtime time, s.
+    pub time: f64,
+    /// Cycle count.
+    pub cycle: u64,
+    /// Run state.
+    pub status: Status,
+    /// What started the current safe stop.
+    pub stop_reason: Option<Fault>,
+    /// The most recent fault.
+    pub last_fault: Option<Fault>,
+    /// Fault counters.
+    pub faults: Faults,
+    /// Cycle-time statistics.
+    pub timing: CycleTimes,
+    /// One report per task, priority order.
+    pub tasks: Vec<TaskReport>,
+    /// Stale flag per input.
+    pub stale: Vec<bool>,
+    /// Contacts (input index, contact), at most [`MAX_LISTED`] per input.
+    pub contacts: Vec<(usize, PsContact)>,
+    /// Obstacles (input index, obstacle), at most [`MAX_LISTED`] per input.
+    pub obstacles: Vec<(usize, PsObstacle)>,
+    /// Measured joint positions.
+    pub q: Vec<f64>,
+    /// Commanded joint velocities.
+    pub command: Vec<f64>,
+    /// Snapshots dropped so far because the consumer was behind.
+    pub dropped: u64,
+}
+
+impl Snapshot {
+    /// An empty snapshot with room for everything `rt` can report.
+    pub fn for_runtime(rt: &Runtime) -> Snapshot {
+        let inputs = rt.input_names().count();
+        let n = rt.model().dof();
+        Snapshot {
+            time: 0.0,
+            cycle: 0,
+            status: Status::Running,
+            stop_reason: None,
+            last_fault: None,
+            faults: Faults::default(),
+            timing: CycleTimes::default(),
+            tasks: Vec::with_capacity(rt.task_names().count()),
+            stale: Vec::with_capacity(inputs),
+            contacts: Vec::with_capacity(MAX_LISTED * inputs),
+            obstacles: Vec::with_capacity(MAX_LISTED * inputs),
+            q: Vec::with_capacity(n),
+            command: Vec::with_capacity(n),
+            dropped: 0,
+        }
+    }
+
+    /// Copy the runtime's state after its last cycle (joint positions `q`).
+    /// Allocation-free when `self` came from [`Snapshot::for_runtime`] of the
+    /// same runtime.
+    pub fn fill(&mut self, rt: &Runtime, q: &[f64], timing: CycleTimes) {
+        self.time = rt.time();
+        self.cycle = rt.cycles();
+        self.status = rt.status();
+        self.stop_reason = rt.stop_reason();
+        self.last_fault = rt.last_fault();
+        self.faults = *rt.faults();
+        self.timing = timing;
+        self.tasks.clear();
+        self.tasks.extend(rt.task_reports().copied());
+        self.stale.clear();
+        self.contacts.clear();
+        self.obstacles.clear();
+        for i in 0..rt.input_names().count() {
+            self.stale.push(rt.input_stale(i));
+            let room = self.contacts.capacity() - self.contacts.len();
+            self.contacts.extend(
+                rt.contacts(i)
+                    .iter()
+                    .take(MAX_LISTED.min(room))
+                    .map(|c| (i, *c)),
+            );
+            let room = self.obstacles.capacity() - self.obstacles.len();
+            self.obstacles.extend(
+                rt.obstacles(i)
+                    .iter()
+                    .take(MAX_LISTED.min(room))
+                    .map(|o| (i, *o)),
+            );
+        }
+        self.q.clear();
+        self.q.extend(q.iter().take(self.q.capacity()));
+        self.command.clear();
+        self.command
+            .extend(rt.command().iter().take(self.command.capacity()));
+    }
+
+    /// The JSON state message of schema [`SCHEMA`] (allocates: call it off the
+    /// cycle thread).
+    pub fn to_json(&self, names: &Names) -> Value {
+        let status = match self.status {
+            Status::Running => "running",
+            Status::Stopping => "stopping",
+            Status::Stopped => "stopped",
+        };
+        let tasks: Vec<Value> = self
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let (name, plugin, version) = names.tasks.get(i).map_or(("?", "?", "?"), |t| {
+                    (t.0.as_str(), t.1.as_str(), t.2.as_str())
+                });
+                json!({
+                    "name": name,
+                    "plugin": plugin,
+                    "version": version,
+                    "priority": i + 1,
+                    "ran": t.ran,
+                    "dropped": t.dropped,
+                    "rows": t.rows,
+                    "rank": t.stats.rank,
+                    "activation": finite(t.activation),
+                    "residual": finite(t.residual),
+                    "task_residual": finite(t.stats.residual),
+                    "min_singular": finite(t.stats.min_singular),
+                    "phase": t.phase,
+                    "flags": t.flags,
+                })
+            })
+            .collect();
+        let inputs: Vec<Value> = self
+            .stale
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                json!({
+                    "name": names.inputs.get(i).map_or("?", |n| n.0.as_str()),
+                    "kind": names.inputs.get(i).map_or("?", |n| n.1.as_str()),
+                    "stale": s,
+                })
+            })
+            .collect();
+        let input_name = |i: usize| names.inputs.get(i).map_or("?", |n| n.0.as_str());
+        let link_name = |l: u32| names.links.get(l as usize).map_or("?", String::as_str);
+        let contacts: Vec<Value> = self
+            .contacts
+            .iter()
+            .map(|(i, c)| {
+                json!({
+                    "input": input_name(*i),
+                    "link": link_name(c.link),
+                    "taxels": c.taxels,
+                    "point": c.point.map(finite),
+                    "normal": c.normal.map(finite),
+                    "force": finite(c.force),
+                })
+            })
+            .collect();
+        let obstacles: Vec<Value> = self
+            .obstacles
+            .iter()
+            .map(|(i, o)| {
+                let d = o.distance;
+                json!({
+                    "input": input_name(*i),
+                    "sensor": o.sensor,
+                    "sensor_link": link_name(o.sensor_link),
+                    "centroid": o.centroid.map(finite),
+                    "sensor_position": o.sensor_position.map(finite),
+                    "distance": finite((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()),
+                    "points": o.points,
+                })
+            })
+            .collect();
+        let f = &self.faults;
+        json!({
+            "schema": SCHEMA,
+            "time": finite(self.time),
+            "cycle": self.cycle,
+            "status": status,
+            "stop_reason": self.stop_reason.map(|x| names.describe(&x)),
+            "last_fault": self.last_fault.map(|x| names.describe(&x)),
+            "cycle_us": {
+                "p50": self.timing.p50_us,
+                "p99": self.timing.p99_us,
+                "max": self.timing.max_us,
+                "last": self.timing.last_us,
+                "count": self.timing.cycles,
+            },
+            "overruns": self.timing.overruns,
+            "tasks": tasks,
+            "inputs": inputs,
+            "contacts": contacts,
+            "obstacles": obstacles,
+            "q": self.q.iter().copied().map(finite).collect::<Vec<_>>(),
+            "qdot_cmd": self.command.iter().copied().map(finite).collect::<Vec<_>>(),
+            "faults": {
+                "task_errors": f.task_errors,
+                "bad_outputs": f.bad_outputs,
+                "stale_cycles": f.stale_cycles,
+                "rejected_samples": f.rejected_samples,
+                "saturated_cycles": f.saturated_cycles,
+                "safe_stops": f.safe_stops,
+            },
+            "monitor": { "dropped": self.dropped },
+        })
+    }
+}
+
+/// JSON has no NaN: non-finite values become `null`.
+fn finite(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+/// Names the monitoring thread needs to render snapshots (copied once).
+#[derive(Clone, Debug, Default)]
+pub struct Names {
+    /// (task, plugin, plugin version) in priority order.
+    pub tasks: Vec<(String, String, String)>,
+    /// (input, kind).
+    pub inputs: Vec<(String, String)>,
+    /// Robot link names by index.
+    pub links: Vec<String>,
+    /// `max_age_ms` per input (for stale-input messages).
+    pub max_age_ms: Vec<f64>,
+}
+
+impl Names {
+    /// The names of `rt`'s stack.
+    pub fn of(rt: &Runtime) -> Names {
+        Names {
+            tasks: rt
+                .task_plugins_versions()
+                .map(|(t, p, v)| (t.to_owned(), p.to_owned(), v.to_owned()))
+                .collect(),
+            inputs: rt
+                .input_names()
+                .zip(rt.input_kinds())
+                .map(|(n, k)| (n.to_owned(), k.as_str().to_owned()))
+                .collect(),
+            links: rt.model().link_names().to_vec(),
+            max_age_ms: rt
+                .input_names()
+                .map(|n| rt.stack().inputs[n].max_age_ms)
+                .collect(),
+        }
+    }
+
+    /// A human-readable description of `fault`, naming the task or input.
+    pub fn describe(&self, fault: &Fault) -> String {
+        let task = |i: usize| {
+            self.tasks.get(i).map_or_else(
+                || format!("task #{i}"),
+                |(t, p, v)| format!("task `{t}` (plugin {p} {v})"),
+            )
+        };
+        let input = |i: usize| {
+            self.inputs
+                .get(i)
+                .map_or_else(|| format!("input #{i}"), |(n, _)| format!("input `{n}`"))
+        };
+        match *fault {
+            Fault::TaskError { task: t, status } => {
+                let kind = if status == priostack_abi::PS_ERR_PANIC {
+                    "panicked"
+                } else {
+                    "failed"
+                };
+                format!("{}: update {kind} (status {status})", task(t))
+            }
+            Fault::TaskOutput { task: t, what } => {
+                format!("{}: output rejected: {what:?}", task(t))
+            }
+            Fault::StaleInput { input: i, age } => {
+                let max = self.max_age_ms.get(i).copied().unwrap_or(0.0);
+                if age.is_finite() {
+                    format!(
+                        "{}: stale ({:.0} ms old, max_age_ms = {max:.0})",
+                        input(i),
+                        age * 1e3
+                    )
+                } else {
+                    format!("{}: no sample received (max_age_ms = {max:.0})", input(i))
+                }
+            }
+            Fault::RejectedSample { input: i, why } => {
+                format!("{}: sample refused: {why:?}", input(i))
+            }
+            Fault::BadState => "joint state not finite or of the wrong length".into(),
+            Fault::BadCommand => "composed command not finite".into(),
+            Fault::Requested => "stop requested".into(),
+        }
+    }
+}
+
+/// The cycle thread's end of the monitoring channel.
+pub struct MonitorTx {
+    free: rtrb::Consumer<Box<Snapshot>>,
+    full: rtrb::Producer<Box<Snapshot>>,
+    every: u64,
+    countdown: u64,
+    dropped: u64,
+    sent: u64,
+}
+
+/// The monitoring thread's end.
+pub struct MonitorRx {
+    free: rtrb::Producer<Box<Snapshot>>,
+    full: rtrb::Consumer<Box<Snapshot>>,
+    names: Names,
+}
+
+/// A channel for `rt`'s snapshots, offering one every `cycle_rate / rate_hz`
+/// cycles, with `depth` snapshots in flight at most.
+pub fn channel(rt: &Runtime, rate_hz: f64, depth: usize) -> (MonitorTx, MonitorRx) {
+    let depth = depth.max(1);
+    let (mut free_tx, free_rx) = rtrb::RingBuffer::new(depth);
+    let (full_tx, full_rx) = rtrb::RingBuffer::new(depth);
+    for _ in 0..depth {
+        free_tx
+            .push(Box::new(Snapshot::for_runtime(rt)))
+            .expect("ring sized for depth");
+    }
+    let cycle_rate = 1.0 / rt.dt();
+    let every = (cycle_rate / rate_hz.max(1e-9)).round().max(1.0) as u64;
+    (
+        MonitorTx {
+            free: free_rx,
+            full: full_tx,
+            every,
+            countdown: 0,
+            dropped: 0,
+            sent: 0,
+        },
+        MonitorRx {
+            free: free_tx,
+            full: full_rx,
+            names: Names::of(rt),
+        },
+    )
+}
+
+impl MonitorTx {
+    /// Call once per cycle after [`Runtime::step`]: every `every`-th call
+    /// fills and sends a snapshot. Never blocks, never allocates. Returns
+    /// whether a snapshot was sent.
+    pub fn offer(&mut self, rt: &Runtime, q: &[f64], timing: impl FnOnce() -> CycleTimes) -> bool {
+        if self.countdown > 0 {
+            self.countdown -= 1;
+            return false;
+        }
+        self.countdown = self.every - 1;
+        match self.free.pop() {
+            Ok(mut snap) => {
+                snap.fill(rt, q, timing());
+                snap.dropped = self.dropped;
+                // Cannot fail: at most `depth` boxes exist and this one came
+                // out of `free`, so `full` has room for it.
+                if self.full.push(snap).is_err() {
+                    self.dropped += 1;
+                    return false;
+                }
+                self.sent += 1;
+                true
+            }
+            Err(_) => {
+                self.dropped += 1;
+                false
+            }
+        }
+    }
+
+    /// Snapshots dropped because the consumer was behind.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Snapshots sent.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Cycles between snapshots.
+    pub fn every(&self) -> u64 {
+        self.every
+    }
+}
+
+impl MonitorRx {
+    /// The next snapshot rendered as JSON, if one is waiting; the snapshot
+    /// goes back to the pool.
+    pub fn next_json(&mut self) -> Option<Value> {
+        let snap = self.full.pop().ok()?;
+        let v = snap.to_json(&self.names);
+        // The pool has room: this box came out of it.
+        let _ = self.free.push(snap);
+        Some(v)
+    }
+
+    /// Call `f` on the next waiting snapshot, then return it to the pool.
+    pub fn with_next<R>(&mut self, f: impl FnOnce(&Snapshot, &Names) -> R) -> Option<R> {
+        let snap = self.full.pop().ok()?;
+        let r = f(&snap, &self.names);
+        let _ = self.free.push(snap);
+        Some(r)
+    }
+
+    /// The names used to render snapshots.
+    pub fn names(&self) -> &Names {
+        &self.names
+    }
+}
+
+/// The JSON answer to the stack query: the stack file and every plugin.
+pub fn stack_json(rt: &Runtime) -> Value {
+    let stack = rt.stack();
+    let tasks: Vec<Value> = rt
+        .task_plugins_versions()
+        .enumerate()
+        .map(|(i, (t, p, v))| {
+            json!({"priority": i + 1, "name": t, "plugin": p, "version": v,
+                   "uses": stack.tasks[i].uses})
+        })
+        .collect();
+    let inputs: Vec<Value> = stack
+        .inputs
+        .values()
+        .map(|i| {
+            json!({"name": i.name, "kind": i.kind.as_str(), "topic": i.topic,
+                   "transport": i.transport.as_str(), "max_age_ms": i.max_age_ms})
+        })
+        .collect();
+    json!({
+        "schema": SCHEMA,
+        "path": stack.path.display().to_string(),
+        "text": stack.text,
+        "rate_hz": stack.robot.rate_hz,
+        "robot": {"urdf": stack.robot.urdf.display().to_string(), "base": stack.robot.base,
+                  "tip": stack.robot.tip, "dof": rt.model().dof(),
+                  "joints": rt.model().joint_names()},
+        "tasks": tasks,
+        "inputs": inputs,
+        "output": {"transport": stack.output.transport.as_str(), "topic": stack.output.topic},
+        "engine_version": env!("CARGO_PKG_VERSION"),
+        "abi": format!("{}.{}", priostack_abi::ABI_MAJOR, priostack_abi::ABI_MINOR),
+    })
+}
+
+#[cfg(test)]
+mod tests;
