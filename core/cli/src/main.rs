@@ -6,10 +6,14 @@ use clap::{Parser, Subcommand};
 
 mod check;
 mod experiment;
+mod monitor_server;
+mod monitor_view;
 mod plot;
 mod robot;
 mod run;
 mod sim;
+mod sim_robot;
+mod wiring;
 
 /// priostack: strict-priority task control with tactile and proximity sensing.
 #[derive(Parser, Debug)]
@@ -25,8 +29,13 @@ enum Command {
     Check(check::CheckArgs),
     /// Print frames and a point Jacobian of a URDF chain as JSON.
     Robot(robot::RobotArgs),
-    /// Run a stack at its real rate (inputs served by the in-process simulator).
+    /// Run a stack at its real rate on the transports it declares.
     Run(run::RunArgs),
+    /// The simulator as its own process: publishes joint state, skin and ToF,
+    /// applies the commands it receives, in real time.
+    SimRobot(sim_robot::SimRobotArgs),
+    /// Watch a running controller over zenoh (terminal view or JSON lines).
+    Monitor(monitor_view::MonitorArgs),
     /// Run a stack in lockstep with the built-in simulator and draw Fig. 6.
     Sim(sim::SimArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
@@ -50,6 +59,8 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Check(args) => check::run(args),
         Command::Robot(args) => robot::run(args),
         Command::Run(args) => run::run(args),
+        Command::SimRobot(args) => sim_robot::run(args),
+        Command::Monitor(args) => monitor_view::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
     }

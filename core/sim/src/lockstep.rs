@@ -10,7 +10,8 @@
 
 use crate::{Scene, SimConfig, SimError, Simulator};
 use priostack_abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
-use priostack_engine::config::InputKind;
+use priostack_engine::config::{InputKind, Stack};
+use priostack_engine::robot::RobotModel;
 use priostack_engine::cycle::{InputSample, Runtime, SampleData, Status};
 use priostack_engine::perception::{SkinCalibration, TofCalibration};
 use priostack_engine::wire::{self, AlignedBuf, Stamper};
@@ -84,41 +85,8 @@ impl Lockstep {
             return Err(LockstepError::TooManyInputs(kinds.len()));
         }
         let model = runtime.model().clone();
-        let link_index = |name: &str| model.link_index(name);
-        let mut skin = None;
-        let mut tof = None;
-        let mut seen: Vec<(&'static str, String)> = Vec::new();
-        for (name, kind) in &kinds {
-            let section = &runtime.stack().inputs[name];
-            let label = match kind {
-                InputKind::Tactile => "tactile",
-                InputKind::Tof => "tof",
-                _ => continue,
-            };
-            if let Some((_, other)) = seen.iter().find(|(l, _)| *l == label) {
-                return Err(LockstepError::Duplicate(other.clone(), name.clone(), label));
-            }
-            seen.push((label, name.clone()));
-            let path = section
-                .calibration
-                .as_ref()
-                .expect("config guarantees calibration for tactile/tof");
-            let err = |e: &dyn std::fmt::Display| LockstepError::Calibration {
-                input: name.clone(),
-                message: e.to_string(),
-            };
-            match kind {
-                InputKind::Tactile => {
-                    skin = Some(SkinCalibration::load(path, &link_index).map_err(|e| err(&e))?)
-                }
-                InputKind::Tof => {
-                    tof = Some(TofCalibration::load(path, &link_index).map_err(|e| err(&e))?)
-                }
-                _ => {}
-            }
-        }
         let dof = model.dof();
-        let sim = Simulator::new(model, scene, skin, tof, start, config)?;
+        let sim = simulator_for(runtime.stack(), model, scene, start, config)?;
         Ok(Lockstep {
             sim,
             runtime,
@@ -193,4 +161,50 @@ impl Lockstep {
     pub fn actuate(&mut self) {
         self.sim.step(self.runtime.command());
     }
+}
+
+/// A simulator of `stack`'s robot with the skin and ToF ring its `tactile` /
+/// `tof` inputs are calibrated for (what `Lockstep` and `priostack sim-robot`
+/// both run).
+pub fn simulator_for(
+    stack: &Stack,
+    model: RobotModel,
+    scene: Scene,
+    start: usize,
+    config: SimConfig,
+) -> Result<Simulator, LockstepError> {
+    let link_index = |name: &str| model.link_index(name);
+    let mut skin = None;
+    let mut tof = None;
+    let mut seen: Vec<(&'static str, String)> = Vec::new();
+    for (name, section) in &stack.inputs {
+        let kind = &section.kind;
+        let label = match kind {
+            InputKind::Tactile => "tactile",
+            InputKind::Tof => "tof",
+            _ => continue,
+        };
+        if let Some((_, other)) = seen.iter().find(|(l, _)| *l == label) {
+            return Err(LockstepError::Duplicate(other.clone(), name.clone(), label));
+        }
+        seen.push((label, name.clone()));
+        let path = section
+            .calibration
+            .as_ref()
+            .expect("config guarantees calibration for tactile/tof");
+        let err = |e: &dyn std::fmt::Display| LockstepError::Calibration {
+            input: name.clone(),
+            message: e.to_string(),
+        };
+        match kind {
+            InputKind::Tactile => {
+                skin = Some(SkinCalibration::load(path, &link_index).map_err(|e| err(&e))?)
+            }
+            InputKind::Tof => {
+                tof = Some(TofCalibration::load(path, &link_index).map_err(|e| err(&e))?)
+            }
+            _ => {}
+        }
+    }
+    Ok(Simulator::new(model, scene, skin, tof, start, config)?)
 }

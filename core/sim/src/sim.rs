@@ -1129,6 +1129,11 @@ impl Simulator {
         self.kin.frames()[m.link] * m.pose
     }
 
+    /// Number of ToF sensors (0 without a ToF ring).
+    pub fn tof_sensor_count(&self) -> usize {
+        self.tof.as_ref().map_or(0, |t| t.mounts.len())
+    }
+
     /// Ground truth at the current step.
     pub fn ground_truth(&self) -> GroundTruth {
         let mut gt = GroundTruth {

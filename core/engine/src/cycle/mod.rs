@@ -348,6 +348,19 @@ impl Runtime {
         })
     }
 
+    /// Largest wire message (see [`crate::wire`]) input `i` can carry: sized
+    /// from its calibration for tactile and ToF inputs, from the robot for
+    /// joint state, `bytes_max` for opaque inputs.
+    pub fn input_message_len(&self, i: usize, bytes_max: usize) -> usize {
+        use crate::wire;
+        match (&self.inputs[i].perception, self.inputs[i].kind) {
+            (Perception::Skin { extractor, .. }, _) => wire::tactile_len(extractor.taxels()),
+            (Perception::Tof { extractor, .. }, _) => wire::tof_len(extractor.total_zones()),
+            (_, InputKind::JointState) => wire::joint_state_len(self.model.dof()),
+            _ => wire::bytes_len(bytes_max),
+        }
+    }
+
     /// Index of the input called `name` (in [`Runtime::input_names`] order).
     pub fn input_index(&self, name: &str) -> Option<usize> {
         self.inputs.iter().position(|i| i.name == name)

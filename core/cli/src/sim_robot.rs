@@ -1,0 +1,223 @@
+//! `priostack sim-robot`: the built-in simulator as its own process, standing
+//! in for a real arm and its sensors. In real time it publishes joint state
+//! (every period, 1 kHz by default), skin frames (20 Hz) and ToF frames
+//! (15 Hz) on the topics a stack declares, and applies the joint-velocity
+//! commands it receives. Without a fresh command (none yet, or none for
+//! `--command-timeout-ms`) it holds the arm still, as a robot's own
+//! watchdog would.
+
+use crate::wiring::{self, ZenohArgs};
+use anyhow::{Context, Result, bail};
+use priostack_engine::config::{InputKind, Stack, Transport};
+use priostack_engine::cycle::Pacer;
+use priostack_engine::io::{Publisher, Subscriber};
+use priostack_engine::robot::RobotModel;
+use priostack_engine::wire::{self, AlignedBuf, Message, MsgType, Stamper};
+use priostack_sim::lockstep::simulator_for;
+use priostack_sim::{Scene, SimConfig};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Arguments of `priostack sim-robot`.
+#[derive(clap::Args, Debug)]
+pub struct SimRobotArgs {
+    /// Scene file (obstacles and start poses).
+    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
+    pub scene: PathBuf,
+    /// Start pose, 1-based.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub start: u64,
+    /// Transport of every topic (default: what the stack declares per topic).
+    #[arg(long, value_enum)]
+    pub transport: Option<TransportArg>,
+    /// The stack whose robot, calibrations and topics are simulated.
+    #[arg(long, default_value = "configs/stacks/proxy_tact.toml")]
+    pub stack: PathBuf,
+    /// Seed of the simulated sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Damping of the contact admittance, N·m·s/rad (`inf`: kinematic arm).
+    #[arg(long, default_value_t = 20.0)]
+    pub joint_damping: f64,
+    /// Commands older than this are not applied (the arm holds still).
+    #[arg(long, default_value_t = 20.0)]
+    pub command_timeout_ms: f64,
+    /// Exit after this many seconds.
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// Exit when commands stop for this long after having arrived.
+    #[arg(long)]
+    pub exit_after_idle: Option<f64>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// `--transport` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TransportArg {
+    /// Shared memory on this host.
+    Iceoryx2,
+    /// zenoh (network).
+    Zenoh,
+}
+
+impl From<TransportArg> for Transport {
+    fn from(t: TransportArg) -> Transport {
+        match t {
+            TransportArg::Iceoryx2 => Transport::Iceoryx2,
+            TransportArg::Zenoh => Transport::Zenoh,
+        }
+    }
+}
+
+/// Run `priostack sim-robot`.
+pub fn run(args: &SimRobotArgs) -> Result<()> {
+    let stack = Stack::load(&args.stack)?;
+    let pick = |t: Transport| -> Result<Transport> {
+        let t = args.transport.map_or(t, Transport::from);
+        if t == Transport::Sim {
+            bail!(
+                "{}: a topic has transport \"sim\"; give --transport iceoryx2|zenoh",
+                args.stack.display()
+            );
+        }
+        Ok(t)
+    };
+    let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip)
+        .with_context(|| format!("robot of {}", args.stack.display()))?;
+    let dof = model.dof();
+    let dt = 1.0 / stack.robot.rate_hz;
+    let scene = Scene::load(&args.scene)?;
+    let config = SimConfig {
+        seed: args.seed,
+        dt,
+        joint_damping: args.joint_damping,
+        ..SimConfig::default()
+    };
+    let mut sim = simulator_for(&stack, model, scene, args.start as usize - 1, config)?;
+
+    let mut io = wiring::Endpoints::new("sim-robot", &args.zenoh, stack.zenoh.config.as_deref())?;
+    let find = |kind: InputKind| stack.inputs.values().find(|i| i.kind == kind);
+    let state_in = find(InputKind::JointState)
+        .with_context(|| format!("{} declares no joint_state input", args.stack.display()))?;
+    let mut state_pub =
+        io.publisher(pick(state_in.transport)?, &state_in.topic, wire::joint_state_len(dof))?;
+    let mut skin_pub: Option<Box<dyn Publisher>> = match (find(InputKind::Tactile), sim.tactile()) {
+        (Some(i), Some(s)) => Some(io.publisher(
+            pick(i.transport)?,
+            &i.topic,
+            wire::tactile_len(s.data.len()),
+        )?),
+        _ => None,
+    };
+    let tof_shape = sim.tof().map(|t| t.distance_mm.len());
+    let tof_sensors = find(InputKind::Tof)
+        .and_then(|i| i.calibration.as_ref())
+        .map(|_| sim.tof_sensor_count());
+    let mut tof_pub: Option<Box<dyn Publisher>> = match (find(InputKind::Tof), tof_shape) {
+        (Some(i), Some(n)) => Some(io.publisher(pick(i.transport)?, &i.topic, wire::tof_len(n))?),
+        _ => None,
+    };
+    let mut cmd_sub: Box<dyn Subscriber> = io.subscriber(
+        pick(stack.output.transport)?,
+        &stack.output.topic,
+        wire::joint_command_len(dof),
+    )?;
+
+    let publisher_id = Stamper::fresh_id();
+    let (mut st_state, mut st_skin, mut st_tof) = (
+        Stamper::new(publisher_id),
+        Stamper::new(publisher_id),
+        Stamper::new(publisher_id),
+    );
+    let mut buf = AlignedBuf::with_capacity(
+        wire::tactile_len(sim.tactile().map_or(0, |s| s.data.len()))
+            .max(wire::tof_len(tof_shape.unwrap_or(0)))
+            .max(wire::joint_state_len(dof)),
+    );
+    let mut qdot = vec![0.0; dof];
+    let (mut last_skin, mut last_tof) = (None, None);
+    let mut last_cmd: Option<(u32, u64)> = None;
+    let mut last_cmd_at: Option<Instant> = None;
+    let mut commands = 0u64;
+    let timeout = Duration::from_secs_f64(args.command_timeout_ms * 1e-3);
+    let mut pacer = Pacer::new(stack.robot.rate_hz, Duration::from_micros(100));
+    let started = Instant::now();
+    println!(
+        "sim-robot: {} ({} DoF) at {} Hz, scene {} start {}; state on `{}`",
+        stack.robot.urdf.display(),
+        dof,
+        stack.robot.rate_hz,
+        args.scene.display(),
+        args.start,
+        state_in.topic
+    );
+    loop {
+        pacer.wait();
+        if cmd_sub.poll()?
+            && let Some(bytes) = cmd_sub.current()
+        {
+            match wire::decode(bytes, MsgType::JointCommand) {
+                Ok((h, Message::JointCommand { qdot: c, .. })) if c.len() == dof => {
+                    if last_cmd != Some((h.publisher, h.sequence)) {
+                        last_cmd = Some((h.publisher, h.sequence));
+                        last_cmd_at = Some(Instant::now());
+                        commands += 1;
+                        if c.iter().all(|v| v.is_finite()) {
+                            qdot.copy_from_slice(c);
+                        } else {
+                            qdot.fill(0.0);
+                        }
+                    }
+                }
+                Ok(_) => eprintln!("sim-robot: command of the wrong length ignored"),
+                Err(e) => eprintln!("sim-robot: command refused: {e}"),
+            }
+        }
+        let fresh = last_cmd_at.is_some_and(|t| t.elapsed() <= timeout);
+        if !fresh {
+            qdot.fill(0.0);
+        }
+        sim.step(&qdot);
+        let now = wire::now_ns();
+        let n = st_state.joint_state(buf.spare(), now, sim.q(), sim.qdot())?;
+        state_pub.publish(&buf.spare()[..n])?;
+        if let (Some(p), Some(s)) = (skin_pub.as_mut(), sim.tactile())
+            && last_skin != Some(s.sequence)
+        {
+            last_skin = Some(s.sequence);
+            let n = st_skin.tactile(buf.spare(), now, s.data)?;
+            p.publish(&buf.spare()[..n])?;
+        }
+        if let (Some(p), Some(t), Some(sensors)) = (tof_pub.as_mut(), sim.tof(), tof_sensors)
+            && last_tof != Some(t.sequence)
+        {
+            last_tof = Some(t.sequence);
+            let zones = t.distance_mm.len() / sensors.max(1);
+            let n = st_tof.tof(
+                buf.spare(),
+                now,
+                sensors as u16,
+                zones as u16,
+                t.distance_mm,
+                t.status,
+            )?;
+            p.publish(&buf.spare()[..n])?;
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        if args.seconds.is_some_and(|s| elapsed >= s) {
+            break;
+        }
+        if let (Some(idle), Some(at)) = (args.exit_after_idle, last_cmd_at)
+            && at.elapsed().as_secs_f64() >= idle
+        {
+            break;
+        }
+    }
+    println!(
+        "sim-robot: {:.1} s simulated, {commands} commands applied, {} overruns",
+        sim.time(),
+        pacer.overruns()
+    );
+    Ok(())
+}

@@ -1,0 +1,287 @@
+//! End-to-end: `priostack sim-robot` and `priostack run` as two processes
+//! over real iceoryx2 shared memory (or zenoh), monitoring over zenoh on
+//! loopback, and the Python examples (eclipse-zenoh and iceoryx2 from PyPI)
+//! as clients. These run in real time; nextest runs them one at a time
+//! (`.config/nextest.toml`).
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("priostack-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn priostack() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_priostack"));
+    c.current_dir(repo());
+    c
+}
+
+/// The examples' Python (a venv with eclipse-zenoh and iceoryx2, created
+/// once by `scripts/python-env.sh`).
+fn python() -> PathBuf {
+    let o = Command::new("bash")
+        .arg(repo().join("scripts/python-env.sh"))
+        .output()
+        .expect("run scripts/python-env.sh");
+    assert!(
+        o.status.success(),
+        "python-env.sh failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    PathBuf::from(String::from_utf8(o.stdout).unwrap().trim())
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A copy of a shipped stack with its topics and monitoring prefix moved under
+/// `prefix` (so parallel runs do not meet), every transport set to
+/// `transport`, and paths made absolute.
+fn stack_variant(dir: &Path, shipped: &str, prefix: &str, transport: &str) -> PathBuf {
+    let configs = repo().join("configs");
+    let text = std::fs::read_to_string(configs.join("stacks").join(shipped))
+        .unwrap()
+        .replace("topic = \"panda/", &format!("topic = \"{prefix}/panda/"))
+        .replace(
+            "key_prefix = \"priostack/panda\"",
+            &format!("key_prefix = \"{prefix}\""),
+        )
+        .replace("transport = \"iceoryx2\"", &format!("transport = \"{transport}\""))
+        .replace("\"../", &format!("\"{}/", configs.display()));
+    let path = dir.join(shipped);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A child whose output is drained by a thread (so full pipes never block it).
+struct Running {
+    pid: u32,
+    what: &'static str,
+    handle: Option<std::thread::JoinHandle<Output>>,
+}
+
+fn start(mut cmd: Command, what: &'static str) -> Running {
+    let child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn {what}: {e}"));
+    let pid = child.id();
+    Running {
+        pid,
+        what,
+        handle: Some(std::thread::spawn(move || child.wait_with_output().unwrap())),
+    }
+}
+
+impl Running {
+    /// Wait for the exit, killing the process after `limit`.
+    fn finish(mut self, limit: Duration) -> Output {
+        let started = Instant::now();
+        let h = self.handle.take().unwrap();
+        while !h.is_finished() {
+            if started.elapsed() > limit {
+                kill(self.pid);
+                let o = h.join().unwrap();
+                panic!("{} did not finish within {limit:?}\n{}", self.what, text(&o));
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        h.join().unwrap()
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            kill(self.pid);
+            let _ = h.join();
+        }
+    }
+}
+
+fn kill(pid: u32) {
+    let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// The pick-and-place from start 1 to completion, sim-robot and run as two
+/// processes, sensors and commands on `transport`, monitoring over zenoh with
+/// the Python client subscribed.
+fn pick_and_place(transport: &str) {
+    let py = python();
+    let dir = temp_dir(transport);
+    let prefix = format!("e2e{}{transport}", std::process::id());
+    let stack = stack_variant(&dir, "proxy_tact.toml", &prefix, transport);
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let summary = dir.join("run.json");
+
+    // The controller listens; the simulated robot and the clients connect.
+    let mut run = priostack();
+    run.args(["run", stack.to_str().unwrap(), "--listen", &endpoint])
+        .args(["--json", summary.to_str().unwrap(), "--startup-timeout", "30"]);
+    let run = start(run, "run");
+    let mut robot = priostack();
+    robot
+        .args(["sim-robot", "--stack", stack.to_str().unwrap(), "--start", "1"])
+        .args(["--transport", transport, "--exit-after-idle", "3", "--seconds", "400"]);
+    if transport == "zenoh" {
+        robot.args(["--connect", &endpoint]);
+    }
+    let robot = start(robot, "sim-robot");
+    let client_summary = dir.join("client.json");
+    let mut client = Command::new(&py);
+    client
+        .arg(repo().join("examples/monitor_python/monitor.py"))
+        .args(["--connect", &endpoint, "--prefix", &prefix, "--timeout", "20"])
+        .args(["--summary", client_summary.to_str().unwrap()]);
+    let client = start(client, "monitor.py");
+
+    let run = run.finish(Duration::from_secs(400));
+    let robot = robot.finish(Duration::from_secs(60));
+    let client = client.finish(Duration::from_secs(60));
+    assert!(run.status.success(), "run failed\n{}", text(&run));
+    assert!(robot.status.success(), "sim-robot failed\n{}", text(&robot));
+
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    println!("run summary: {s}");
+    assert_eq!(s["done"], true, "the pick-and-place completed\n{}", text(&run));
+    assert_eq!(s["status"], "Running", "no safe stop\n{}", text(&run));
+    assert_eq!(s["faults"]["task_errors"], 0);
+    assert_eq!(s["faults"]["bad_outputs"], 0);
+    // S→A→B→C→S takes about 195 s at the paper's peak speed (Table I).
+    let t = s["time_s"].as_f64().unwrap();
+    assert!((150.0..260.0).contains(&t), "run took {t} s of controller time");
+
+    // The Python client decoded the stack query and the state stream.
+    let c: Value = serde_json::from_str(&std::fs::read_to_string(&client_summary).unwrap())
+        .unwrap_or_else(|e| panic!("client summary: {e}\n{}", text(&client)));
+    assert_eq!(
+        c["stack_tasks"],
+        serde_json::json!(["contact", "trajectory", "avoid"]),
+        "{}",
+        text(&client)
+    );
+    assert_eq!(c["task_names"], c["stack_tasks"]);
+    assert!(
+        c["states"].as_u64().unwrap() > 1000,
+        "50 Hz over the run\n{}",
+        text(&client)
+    );
+    assert_eq!(c["last_status"], "running");
+    println!("client: {c}");
+    println!("{}", String::from_utf8_lossy(&run.stdout));
+}
+
+#[test]
+fn pick_and_place_over_iceoryx2_with_zenoh_monitoring() {
+    pick_and_place("iceoryx2");
+}
+
+#[test]
+fn pick_and_place_over_zenoh() {
+    pick_and_place("zenoh");
+}
+
+/// A lab's Python driver publishes tactile frames over iceoryx2 (package
+/// `iceoryx2` from PyPI); the controller consumes them: the pressed taxels
+/// appear as a contact in the monitoring stream read by `priostack monitor`.
+#[test]
+fn driver_frames_become_contacts_in_monitoring() {
+    let py = python();
+    let dir = temp_dir("driver");
+    let prefix = format!("e2e{}driver", std::process::id());
+    // The simulated robot serves joint state and ToF (and its own skin, on a
+    // topic nobody reads); the controller reads the skin from the driver.
+    let robot_stack = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
+    let text = std::fs::read_to_string(&robot_stack).unwrap();
+    let skin_topic = format!("{prefix}/driver/skin");
+    let run_stack = dir.join("driver_stack.toml");
+    std::fs::write(
+        &run_stack,
+        text.replace(
+            &format!("topic = \"{prefix}/panda/skin\""),
+            &format!("topic = \"{skin_topic}\""),
+        ),
+    )
+    .unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+
+    let mut driver = Command::new(&py);
+    driver
+        .arg(repo().join("examples/sensor_driver_python/driver.py"))
+        .args(["--topic", &skin_topic, "--taxels", "1196", "--seconds", "14"])
+        .args(["--press-after", "4", "--first", "0", "--count", "12"]);
+    let driver = start(driver, "driver.py");
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut robot = priostack();
+    robot
+        .args(["sim-robot", "--stack", robot_stack.to_str().unwrap()])
+        .args(["--transport", "iceoryx2", "--exit-after-idle", "2", "--seconds", "60"]);
+    let robot = start(robot, "sim-robot");
+    let mut run = priostack();
+    run.args(["run", run_stack.to_str().unwrap(), "--listen", &endpoint])
+        .args(["--seconds", "10", "--startup-timeout", "30"]);
+    let run = start(run, "run");
+    let mut monitor = priostack();
+    monitor
+        .args(["monitor", "--json", "--connect", &endpoint, "--prefix", &prefix])
+        .args(["--count", "350", "--timeout", "20"]);
+    let monitor = start(monitor, "monitor");
+
+    let monitor = monitor.finish(Duration::from_secs(60));
+    let run = run.finish(Duration::from_secs(60));
+    let _ = robot.finish(Duration::from_secs(60));
+    let driver = driver.finish(Duration::from_secs(60));
+    assert!(run.status.success(), "run failed\n{}", text(&run));
+    assert!(driver.status.success(), "driver failed\n{}", text(&driver));
+    assert!(monitor.status.success(), "monitor failed\n{}", text(&monitor));
+    let lines: Vec<Value> = String::from_utf8_lossy(&monitor.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    // First the stack query's answer, then state messages.
+    assert_eq!(lines[0]["stack"]["tasks"][0]["name"], "contact", "{}", text(&monitor));
+    let states = &lines[1..];
+    assert!(states.len() >= 300, "{} states", states.len());
+    let touched: Vec<&Value> = states
+        .iter()
+        .filter(|s| !s["contacts"].as_array().unwrap().is_empty())
+        .collect();
+    assert!(
+        !touched.is_empty(),
+        "no contact from the driver's pressed taxels\n{}",
+        text(&run)
+    );
+    let c = &touched[0]["contacts"][0];
+    assert_eq!(c["input"], "skin");
+    assert!(c["link"].as_str().unwrap().starts_with("panda_"), "{c}");
+    // 12 taxels × 600 counts above the baseline, less the activation threshold.
+    assert!(c["force"].as_f64().unwrap() > 1000.0, "{c}");
+}
