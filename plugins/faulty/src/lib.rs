@@ -4,7 +4,8 @@
 //! until cycle `after`, then injects the configured `fault`:
 //! `panic` (panics in update), `nan` (NaN reference), `inf_jacobian`,
 //! `too_many_rows` (claims more rows than its shape), `error` (returns an
-//! error status), `stall` (sleeps `stall_ms` in update), `panic_in_new`.
+//! error status), `stall` (sleeps `stall_ms` in update), `panic_in_new`, `alloc` (allocates
+//! in update, for the conformance testkit's allocation check).
 
 use priostack_sdk::serde::Deserialize;
 use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError};
@@ -41,6 +42,7 @@ const FAULTS: &[&str] = &[
     "error",
     "stall",
     "panic_in_new",
+    "alloc",
 ];
 
 impl Task for Faulty {
@@ -96,6 +98,7 @@ impl Task for Faulty {
                 return Err(TaskError::new("faulty: claimed more rows than its shape"));
             }
             "error" => return Err(TaskError::new("faulty: injected error")),
+            "alloc" => drop(std::hint::black_box(vec![0u8; 64])),
             "stall" => std::thread::sleep(std::time::Duration::from_millis(self.params.stall_ms)),
             _ => {}
         }
