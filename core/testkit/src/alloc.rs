@@ -65,13 +65,13 @@ pub fn interposed() -> bool {
 fn keep_linked() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
-        std::hint::black_box(imp::malloc as usize);
-        std::hint::black_box(imp::calloc as usize);
-        std::hint::black_box(imp::realloc as usize);
-        std::hint::black_box(imp::posix_memalign as usize);
-        std::hint::black_box(imp::aligned_alloc as usize);
-        std::hint::black_box(imp::memalign as usize);
-        std::hint::black_box(imp::free as usize);
+        std::hint::black_box(imp::malloc as *const () as usize);
+        std::hint::black_box(imp::calloc as *const () as usize);
+        std::hint::black_box(imp::realloc as *const () as usize);
+        std::hint::black_box(imp::posix_memalign as *const () as usize);
+        std::hint::black_box(imp::aligned_alloc as *const () as usize);
+        std::hint::black_box(imp::memalign as *const () as usize);
+        std::hint::black_box(imp::free as *const () as usize);
     }
 }
 

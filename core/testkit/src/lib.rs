@@ -18,7 +18,8 @@
 //!    failure returns a status with a UTF-8 message, a panic poisons the
 //!    instance until `reset`;
 //! 5. **finite outputs** on seeded random states within the joint limits, with
-//!    random contacts and obstacles: status OK, every used value finite;
+//!    random contacts and obstacles: status OK, every value the composer uses
+//!    finite (the monitoring residual may be ±∞, not NaN);
 //! 6. **no allocation in `update`**, counted at the libc level (see [`alloc`]).
 //!
 //! The robot is a real URDF chain ([`Robot::Panda`], [`Robot::Ur5`] or any
@@ -44,7 +45,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 pub mod alloc;
 
@@ -82,6 +82,79 @@ impl Robot {
         RobotModel::from_urdf_str(text, base, tip)
             .map_err(|e| ConformanceError::Robot(e.to_string()))
     }
+}
+
+/// An SDK [`Setup`](priostack_sdk::Setup) for `robot`: its real link and joint
+/// names, limits and tip, 1 kHz, task `test`, stack `test.toml`.
+pub fn setup(robot: &Robot) -> Result<priostack_sdk::Setup, ConformanceError> {
+    let model = robot.model()?;
+    let l = model.limits();
+    Ok(priostack_sdk::Setup {
+        dof: model.dof(),
+        link_names: model.link_names().to_vec(),
+        joint_names: model.joint_names().to_vec(),
+        tip_link: model.tip(),
+        q_min: l.q_min.clone(),
+        q_max: l.q_max.clone(),
+        qd_max: l.qd_max.clone(),
+        rate_hz: 1000.0,
+        task_name: "test".into(),
+        stack_path: PathBuf::from("test.toml"),
+        inputs: Vec::new(),
+    })
+}
+
+/// An SDK test [`World`](priostack_sdk::testing::World) of `robot` at `q`:
+/// the real link frames and the engine's point Jacobians, for in-process
+/// unit tests of a task with `priostack_sdk::testing::Harness` (finite
+/// differences against the real kinematics, for example).
+pub fn world(robot: &Robot, q: &[f64]) -> Result<priostack_sdk::testing::World, ConformanceError> {
+    let model = robot.model()?;
+    if q.len() != model.dof() {
+        return Err(ConformanceError::Robot(format!(
+            "q has {} values, the robot has {} joints",
+            q.len(),
+            model.dof()
+        )));
+    }
+    let mut kin = Kinematics::new(&model);
+    kin.update(&model, q);
+    let mut w = priostack_sdk::testing::World::new(model.dof(), model.link_names().len());
+    w.q = q.to_vec();
+    w.frames = frames_of(&kin);
+    let n = model.dof();
+    w.jacobian = Box::new(move |link, p, out| {
+        if link >= model.link_names().len() || out.len() < 3 * n {
+            return false;
+        }
+        kin.point_jacobian(&model, link, &Vector3::from(p), out, n, 1);
+        true
+    });
+    Ok(w)
+}
+
+fn frames_of(kin: &Kinematics) -> Vec<PsFrame> {
+    kin.frames()
+        .iter()
+        .map(|f| {
+            let r = f.rotation.to_rotation_matrix();
+            let m = r.matrix();
+            PsFrame {
+                position: [f.translation.x, f.translation.y, f.translation.z],
+                rotation: [
+                    m[(0, 0)],
+                    m[(0, 1)],
+                    m[(0, 2)],
+                    m[(1, 0)],
+                    m[(1, 1)],
+                    m[(1, 2)],
+                    m[(2, 0)],
+                    m[(2, 1)],
+                    m[(2, 2)],
+                ],
+            }
+        })
+        .collect()
 }
 
 /// Path of a plugin library called `name` (its `[lib] name`) built by Cargo
@@ -625,28 +698,7 @@ impl World {
     fn context(&self, model: &RobotModel, s: &State, cycle: u64) -> CtxStore {
         let mut kin = Kinematics::new(model);
         kin.update(model, &s.q);
-        let frames: Vec<PsFrame> = kin
-            .frames()
-            .iter()
-            .map(|f| {
-                let r = f.rotation.to_rotation_matrix();
-                let m = r.matrix();
-                PsFrame {
-                    position: [f.translation.x, f.translation.y, f.translation.z],
-                    rotation: [
-                        m[(0, 0)],
-                        m[(0, 1)],
-                        m[(0, 2)],
-                        m[(1, 0)],
-                        m[(1, 1)],
-                        m[(1, 2)],
-                        m[(2, 0)],
-                        m[(2, 1)],
-                        m[(2, 2)],
-                    ],
-                }
-            })
-            .collect();
+        let frames = frames_of(&kin);
         let contacts = s
             .contacts
             .iter()
@@ -965,7 +1017,9 @@ fn check_valid(
             }
         }
     }
-    if !b.out.residual.is_finite() {
+    // The residual is for monitoring only; ±∞ is a legitimate "nothing
+    // there" (the obstacle task's closest distance without obstacles).
+    if b.out.residual.is_nan() {
         return bad("residual", 0, b.out.residual);
     }
     Ok(())
