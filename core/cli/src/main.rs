@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 mod check;
 mod experiment;
+mod new_plugin;
 mod plot;
 mod robot;
 mod run;
@@ -31,6 +32,8 @@ enum Command {
     Sim(sim::SimArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
     Experiment(experiment::ExperimentArgs),
+    /// Write a ready-to-build out-of-tree task plugin (Rust crate or C project).
+    NewPlugin(new_plugin::NewPluginArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -52,5 +55,6 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Run(args) => run::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::NewPlugin(args) => new_plugin::run(args),
     }
 }
