@@ -80,7 +80,10 @@ pub fn run(args: &NewPluginArgs) -> Result<()> {
             args.name
         );
     }
-    let dir = args.dir.clone().unwrap_or_else(|| PathBuf::from(&args.name));
+    let dir = args
+        .dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&args.name));
     if dir.exists()
         && std::fs::read_dir(&dir)
             .with_context(|| format!("{}: cannot read folder", dir.display()))?

@@ -91,10 +91,12 @@ fn new_plugin_templates_build_pass_their_tests_and_load() {
     );
     assert!(out.contains("wrote Rust plugin `my_task`"), "{out}");
     // `build` puts the cdylib in target/oot/debug (`test` leaves it in deps/).
-    ok(&cargo(&dir, &["build"]), "cargo build of the generated crate");
+    ok(
+        &cargo(&dir, &["build"]),
+        "cargo build of the generated crate",
+    );
     let o = cargo(&dir, &["test"]);
-    let log = ok(&o, "cargo test of the generated crate")
-        + &String::from_utf8_lossy(&o.stderr);
+    let log = ok(&o, "cargo test of the generated crate") + &String::from_utf8_lossy(&o.stderr);
     assert!(log.contains("2 passed"), "{log}");
     let lib = oot_target().join("debug").join(format!(
         "{}my_task{}",
@@ -120,7 +122,14 @@ fn new_plugin_templates_build_pass_their_tests_and_load() {
     let dir = tmp.join("c_task");
     ok(
         &priostack(
-            &["new-plugin", "c_task", "--lang", "c", "--dir", dir.to_str().unwrap()],
+            &[
+                "new-plugin",
+                "c_task",
+                "--lang",
+                "c",
+                "--dir",
+                dir.to_str().unwrap(),
+            ],
             "",
         ),
         "new-plugin c",
@@ -140,10 +149,7 @@ fn new_plugin_templates_build_pass_their_tests_and_load() {
     // Refusals.
     let o = priostack(&["new-plugin", "Bad-Name"], "");
     assert!(!o.status.success());
-    let o = priostack(
-        &["new-plugin", "again", "--dir", dir.to_str().unwrap()],
-        "",
-    );
+    let o = priostack(&["new-plugin", "again", "--dir", dir.to_str().unwrap()], "");
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("not empty"),
         "refuses to overwrite"
@@ -153,7 +159,10 @@ fn new_plugin_templates_build_pass_their_tests_and_load() {
 #[test]
 fn out_of_tree_lab_plugin_builds_and_checks() {
     let lab = repo().join("examples/lab_plugin");
-    ok(&cargo(&lab, &["build"]), "cargo build of examples/lab_plugin");
+    ok(
+        &cargo(&lab, &["build"]),
+        "cargo build of examples/lab_plugin",
+    );
     let o = cargo(&lab, &["test"]);
     let log = ok(&o, "cargo test of examples/lab_plugin") + &String::from_utf8_lossy(&o.stderr);
     assert!(log.contains("1 passed"), "{log}");
@@ -193,7 +202,11 @@ fn ur5_stack_runs_to_completion_in_sim() {
     assert!(out.contains("success:    true"), "{out}");
     // S → A → B → C → S: four waypoints reached.
     assert!(out.contains("waypoints:  4"), "{out}");
-    assert!(out_dir.join("ur5_trajectory_posture_start1_seed1.csv").is_file());
+    assert!(
+        out_dir
+            .join("ur5_trajectory_posture_start1_seed1.csv")
+            .is_file()
+    );
 }
 
 #[test]

@@ -1,6 +1,8 @@
-//! priostack's built-in simulator: a kinematic, deterministic, seeded Panda
+//! priostack's built-in simulator: a kinematic, deterministic, seeded arm
 //! among compliant boxes, with a tactile skin and an elbow ring of ToF sensors
-//! (DESIGN §8).
+//! (DESIGN §8). The arm is the stack's robot (any serial chain of a URDF: the
+//! Panda of the paper, the UR5 of `configs/robots/ur5.urdf`, ...); skin and ToF
+//! are simulated only when the stack declares them.
 //!
 //! - [`scene`]: the scene file (boxes, waypoints, start poses).
 //! - [`layout`]: generators of the committed skin and ToF ring description files.

@@ -36,8 +36,8 @@
 
 use nalgebra::Vector3;
 use priostack_abi::{
-    PS_ERR_PANIC, PS_OK, PsContact, PsContext, PsFrame, PsInput, PsMatrixMut, PsObstacle,
-    PsSlice, PsSliceMut, PsStatus, PsStr, PsTaskOutput,
+    PS_ERR_PANIC, PS_OK, PsContact, PsContext, PsFrame, PsInput, PsMatrixMut, PsObstacle, PsSlice,
+    PsSliceMut, PsStatus, PsStr, PsTaskOutput,
 };
 use priostack_engine::host::{CreateArgs, LoadError, Plugin, TaskForm, TaskInstance};
 use priostack_engine::robot::{Kinematics, RobotModel};
@@ -354,9 +354,9 @@ impl Conformance {
 
         let world = World::new(&model, &self.uses);
         let stack_text = self.stack_text();
-        let doc: toml::Table = stack_text.parse().map_err(|e| {
-            ConformanceError::Create(format!("params are not valid TOML: {e}"))
-        })?;
+        let doc: toml::Table = stack_text
+            .parse()
+            .map_err(|e| ConformanceError::Create(format!("params are not valid TOML: {e}")))?;
         let params = doc
             .get("task")
             .and_then(|t| t.as_array())
@@ -1077,7 +1077,12 @@ impl Hostile {
         match self {
             Hostile::NanJoints => s.q.fill(f64::NAN),
             Hostile::HugeJoints => s.q.fill(1e6),
-            Hostile::BadContactLink => s.contacts = vec![PsContact { link: 9999, ..contact }],
+            Hostile::BadContactLink => {
+                s.contacts = vec![PsContact {
+                    link: 9999,
+                    ..contact
+                }]
+            }
             Hostile::NanContact => {
                 s.contacts = vec![PsContact {
                     point: [f64::NAN; 3],
@@ -1099,4 +1104,3 @@ impl Hostile {
         }
     }
 }
-

@@ -18,7 +18,10 @@ fn contact_plugin_conforms_on_panda_and_ur5() {
 }
 
 fn faulty(params: &str) -> Result<priostack_testkit::Report, ConformanceError> {
-    Conformance::new(library("faulty")).params(params).states(20).run()
+    Conformance::new(library("faulty"))
+        .params(params)
+        .states(20)
+        .run()
 }
 
 #[test]
@@ -44,6 +47,8 @@ fn each_fault_is_caught() {
 
 #[test]
 fn a_missing_library_fails_the_handshake() {
-    let err = Conformance::new("/nonexistent/libnothing.so").run().unwrap_err();
+    let err = Conformance::new("/nonexistent/libnothing.so")
+        .run()
+        .unwrap_err();
     assert!(matches!(err, ConformanceError::Load(_)), "{err}");
 }

@@ -29,7 +29,9 @@ fn compile(dir: &Path, compiler: (&str, &str), std: &str, src: &str, name: &str)
     let cc = std::env::var(compiler.0).unwrap_or_else(|_| compiler.1.into());
     let out = dir.join(format!("lib{name}.so"));
     let status = Command::new(&cc)
-        .args([std, "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-I"])
+        .args([
+            std, "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-I",
+        ])
         .arg(repo().join("core/abi/include"))
         .arg("-o")
         .arg(&out)
@@ -43,7 +45,13 @@ fn compile(dir: &Path, compiler: (&str, &str), std: &str, src: &str, name: &str)
 
 fn build_both(dir: &Path) -> (PathBuf, PathBuf) {
     (
-        compile(dir, ("CC", "cc"), "-std=c11", "examples/c_posture/posture.c", "posture_c"),
+        compile(
+            dir,
+            ("CC", "cc"),
+            "-std=c11",
+            "examples/c_posture/posture.c",
+            "posture_c",
+        ),
         compile(
             dir,
             ("CXX", "c++"),
@@ -60,7 +68,10 @@ fn c_and_cpp_plugins_pass_the_conformance_checks() {
     let (c, cpp) = build_both(&dir);
     let r = Conformance::new(&c).params("gain = 1.0").assert();
     assert_eq!((r.name.as_str(), r.max_rows), ("posture_c", 7));
-    assert!(r.alloc_counted_updates > 0, "C allocations are counted: {r:?}");
+    assert!(
+        r.alloc_counted_updates > 0,
+        "C allocations are counted: {r:?}"
+    );
     let r = Conformance::new(&cpp)
         .params("gain = 2.0\nheight = 0.45")
         .assert();
@@ -68,7 +79,10 @@ fn c_and_cpp_plugins_pass_the_conformance_checks() {
     // The refusing Jacobian service makes the C++ task return an error, not crash.
     assert!(r.hostile.1 >= 1, "{r:?}");
     // Bad params come back as a create error with the plugin's message.
-    let err = Conformance::new(&cpp).params("gain = 2.0").run().unwrap_err();
+    let err = Conformance::new(&cpp)
+        .params("gain = 2.0")
+        .run()
+        .unwrap_err();
     assert!(err.to_string().contains("`height`"), "{err}");
 }
 
@@ -82,7 +96,13 @@ fn cpp_height_and_c_posture_run_in_the_example_stack() {
         dir.display().to_string(),
         text.replace(
             "\"../../configs/robots/panda.urdf\"",
-            &format!("{:?}", repo().join("configs/robots/panda.urdf").display().to_string())
+            &format!(
+                "{:?}",
+                repo()
+                    .join("configs/robots/panda.urdf")
+                    .display()
+                    .to_string()
+            )
         )
     );
     let path = dir.join("stack.toml");
@@ -119,5 +139,8 @@ fn cpp_height_and_c_posture_run_in_the_example_stack() {
         "TCP height {z0:.4} → {z:.4}, target 0.45"
     );
     let height = rt.task_report(0).unwrap();
-    assert!(height.ran && height.rows == 1 && height.residual < 0.005, "{height:?}");
+    assert!(
+        height.ran && height.rows == 1 && height.residual < 0.005,
+        "{height:?}"
+    );
 }

@@ -53,7 +53,7 @@ fn every_fenced_block_has_a_checked_language() {
     }
     assert!(!open, "unterminated block");
     assert_eq!(RUST_BLOCKS, blocks("rust").len());
-    assert!(RUST_BLOCKS >= 4);
+    assert!(blocks("rust").len() >= 4, "the guide has its Rust examples");
 }
 
 fn compile(compiler: (&str, &str), std: &str, ext: &str, code: &str, name: &str) -> PathBuf {
@@ -64,7 +64,9 @@ fn compile(compiler: (&str, &str), std: &str, ext: &str, code: &str, name: &str)
     let out = dir.join(format!("lib{name}.so"));
     let cc = std::env::var(compiler.0).unwrap_or_else(|_| compiler.1.into());
     let status = Command::new(&cc)
-        .args([std, "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-I"])
+        .args([
+            std, "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-I",
+        ])
         .arg(repo().join("core/abi/include"))
         .arg("-o")
         .arg(&out)
@@ -72,7 +74,10 @@ fn compile(compiler: (&str, &str), std: &str, ext: &str, code: &str, name: &str)
         .arg("-lm")
         .status()
         .unwrap();
-    assert!(status.success(), "{cc} failed on the guide's {ext} block {name}");
+    assert!(
+        status.success(),
+        "{cc} failed on the guide's {ext} block {name}"
+    );
     out
 }
 
@@ -81,7 +86,9 @@ fn c_and_cpp_blocks_build_into_conforming_plugins() {
     let c = blocks("c");
     assert_eq!(c.len(), 1);
     let lib = compile(("CC", "cc"), "-std=c11", "c", &c[0], "guide_damp");
-    let r = priostack_testkit::Conformance::new(&lib).params("gain = 0.5").assert();
+    let r = priostack_testkit::Conformance::new(&lib)
+        .params("gain = 0.5")
+        .assert();
     assert_eq!((r.name.as_str(), r.gradient_form), ("damp", true));
     let cpp = blocks("cpp");
     assert_eq!(cpp.len(), 1);

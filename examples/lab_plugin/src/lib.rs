@@ -61,7 +61,11 @@ impl Task for TcpX {
     }
 }
 
-priostack_sdk::export_task!(TcpX, name = "lab_tcp_x", version = env!("CARGO_PKG_VERSION"));
+priostack_sdk::export_task!(
+    TcpX,
+    name = "lab_tcp_x",
+    version = env!("CARGO_PKG_VERSION")
+);
 
 #[cfg(test)]
 mod tests {

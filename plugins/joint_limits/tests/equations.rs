@@ -17,8 +17,16 @@ fn rows_fade_in_near_each_limit() {
     // ẋ = γ((q_max − margin) − q) above, γ((q_min + margin) − q) below.
     let expect_r = [2.0 * -0.1, 2.0 * 0.25, 0.0, 0.0];
     for j in 0..4 {
-        assert!((out.activation[j] - expect_a[j]).abs() < 1e-12, "a[{j}] = {}", out.activation[j]);
-        assert!((out.reference[j] - expect_r[j]).abs() < 1e-12, "r[{j}] = {}", out.reference[j]);
+        assert!(
+            (out.activation[j] - expect_a[j]).abs() < 1e-12,
+            "a[{j}] = {}",
+            out.activation[j]
+        );
+        assert!(
+            (out.reference[j] - expect_r[j]).abs() < 1e-12,
+            "r[{j}] = {}",
+            out.reference[j]
+        );
         for c in 0..4 {
             assert_eq!(out.jacobian[j * 4 + c], f64::from(u8::from(j == c)));
         }
@@ -34,7 +42,10 @@ fn activation_is_continuous_and_monotone_into_the_band() {
         let q = PI - 0.4 + 0.001 * k as f64;
         let (a, _) = h.task.row(0, q);
         assert!(a >= prev - 1e-15, "monotone at q = {q}");
-        assert!((a - prev).abs() < 0.02, "continuous at q = {q}: {prev} → {a}");
+        assert!(
+            (a - prev).abs() < 0.02,
+            "continuous at q = {q}: {prev} → {a}"
+        );
         prev = a;
     }
     assert_eq!(prev, 1.0);

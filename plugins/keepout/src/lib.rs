@@ -86,7 +86,7 @@ impl Task for Keepout {
         }
         validate::at_least_one("points", params.points.len())?;
         let nn = dot(params.plane.normal, params.plane.normal).sqrt();
-        if !(nn.is_finite() && nn > 1e-9) || !params.plane.point.iter().all(|v| v.is_finite()) {
+        if !(nn.is_finite() && nn > 1e-9 && params.plane.point.iter().all(|v| v.is_finite())) {
             return Err(TaskError::new(
                 "plane needs a finite point and a non-zero normal",
             ));
@@ -140,12 +140,17 @@ impl Task for Keepout {
                 f.position[1] + r[3] * off[0] + r[4] * off[1] + r[5] * off[2],
                 f.position[2] + r[6] * off[0] + r[7] * off[1] + r[8] * off[2],
             ];
-            let d = dot(self.normal, [x[0] - self.p0[0], x[1] - self.p0[1], x[2] - self.p0[2]]);
+            let d = dot(
+                self.normal,
+                [x[0] - self.p0[0], x[1] - self.p0[1], x[2] - self.p0[2]],
+            );
             closest = closest.min(d);
             ctx.point_jacobian(link, x, &mut self.jac)?;
             let nv = self.normal;
             for (col, h) in out.jacobian_row(row).iter_mut().enumerate() {
-                *h = nv[0] * self.jac[col] + nv[1] * self.jac[n + col] + nv[2] * self.jac[2 * n + col];
+                *h = nv[0] * self.jac[col]
+                    + nv[1] * self.jac[n + col]
+                    + nv[2] * self.jac[2 * n + col];
             }
             let Activation { full, off } = self.activation;
             out.reference()[row] = self.gain * (off - d).max(0.0);

@@ -19,7 +19,9 @@ const PLANE: &str = "gain = 4.0\nplane = { point = [0.0, 0.0, 0.3], normal = [0.
 
 #[test]
 fn row_is_normal_times_jacobian_and_fades_out() {
-    let params = format!("{PLANE}\npoints = [{{ link = \"l2\" }}, {{ link = \"l3\", offset = [0.0, 0.1, 0.0] }}]");
+    let params = format!(
+        "{PLANE}\npoints = [{{ link = \"l2\" }}, {{ link = \"l3\", offset = [0.0, 0.1, 0.0] }}]"
+    );
     let mut h = Harness::<Keepout>::new(&params, &setup(3, 4)).unwrap();
     let mut w = World::new(3, 4);
     w.jacobian = Box::new(jac);
@@ -51,7 +53,8 @@ fn row_is_normal_times_jacobian_and_fades_out() {
 fn row_is_the_derivative_of_the_distance_on_a_real_arm() {
     let robot = Robot::Panda;
     let s = priostack_testkit::setup(&robot).unwrap();
-    let params = format!("{PLANE}\npoints = [{{ link = \"panda_link4\", offset = [0.0, 0.05, 0.02] }}]");
+    let params =
+        format!("{PLANE}\npoints = [{{ link = \"panda_link4\", offset = [0.0, 0.05, 0.02] }}]");
     let q = [0.3, -0.4, 0.2, -2.0, 0.1, 1.6, 0.5];
     let qd = [0.2, -0.1, 0.3, 0.1, -0.2, 0.15, 0.05];
     let d_at = |q: &[f64]| {

@@ -148,17 +148,16 @@ impl Task for Orientation {
         ctx.point_jacobian(self.link, [o[0], o[1] + 1.0, o[2]], jy)?;
         // Row k of a 3×n Jacobian starts at k·n.
         for c in 0..n {
-            let dx = |k: usize| jx[k * n + c] - j0[k * n + c];
-            let dy = |k: usize| jy[k * n + c] - j0[k * n + c];
-            out.jacobian_row(0)[c] = dy(2);
-            out.jacobian_row(1)[c] = -dx(2);
-            out.jacobian_row(2)[c] = dx(1);
+            // ω_x = (ω × e_y)_z, ω_y = −(ω × e_x)_z, ω_z = (ω × e_x)_y.
+            out.jacobian_row(0)[c] = jy[2 * n + c] - j0[2 * n + c];
+            out.jacobian_row(1)[c] = -(jx[2 * n + c] - j0[2 * n + c]);
+            out.jacobian_row(2)[c] = jx[n + c] - j0[n + c];
         }
         let e = rotation_error(&target, &r);
-        for k in 0..3 {
-            out.reference()[k] = self.gain * e[k];
-            out.activation()[k] = 1.0;
+        for (reference, ek) in out.reference()[..3].iter_mut().zip(e) {
+            *reference = self.gain * ek;
         }
+        out.activation()[..3].fill(1.0);
         out.set_rows(3);
         out.set_residual((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
         Ok(())

@@ -77,8 +77,14 @@ impl Task for Posture {
                 )));
             }
             Some(w) => {
-                if let Some((j, v)) = w.iter().enumerate().find(|(_, v)| !(0.0..=1.0).contains(*v)) {
-                    return Err(TaskError::msg(format!("weights[{j}] = {v} is not in [0, 1]")));
+                if let Some((j, v)) = w
+                    .iter()
+                    .enumerate()
+                    .find(|(_, v)| !(0.0..=1.0).contains(*v))
+                {
+                    return Err(TaskError::msg(format!(
+                        "weights[{j}] = {v} is not in [0, 1]"
+                    )));
                 }
                 w
             }

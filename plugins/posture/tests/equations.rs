@@ -5,9 +5,11 @@ use priostack_sdk::testing::{Harness, World, setup};
 #[test]
 fn reference_pulls_towards_the_target() {
     let s = setup(3, 4);
-    let mut h =
-        Harness::<Posture>::new("gain = 2.0\ntarget = [0.5, 0.0, -1.0]\nweights = [1.0, 0.0, 0.25]", &s)
-            .unwrap();
+    let mut h = Harness::<Posture>::new(
+        "gain = 2.0\ntarget = [0.5, 0.0, -1.0]\nweights = [1.0, 0.0, 0.25]",
+        &s,
+    )
+    .unwrap();
     let mut w = World::new(3, 4);
     w.q = vec![0.0, 1.0, -0.5];
     let out = h.update(&w).unwrap();
