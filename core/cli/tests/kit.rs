@@ -231,3 +231,35 @@ fn stacks_of_the_new_plugins_check() {
         }
     }
 }
+
+#[test]
+fn panda_stacks_of_the_new_plugins_run_to_completion_in_sim() {
+    let out_dir = temp_dir("panda-new-sim");
+    for stack in [
+        "configs/stacks/panda_orientation.toml",
+        "configs/stacks/panda_keepout.toml",
+    ] {
+        let out = ok(
+            &priostack(
+                &[
+                    "sim",
+                    stack,
+                    "--scene",
+                    "configs/scenes/panda_free.toml",
+                    "--start",
+                    "3",
+                    "--timeout",
+                    "120",
+                    "--out",
+                    out_dir.to_str().unwrap(),
+                ],
+                &plugin_dirs(&[]),
+            ),
+            stack,
+        );
+        assert!(
+            out.contains("success:    true") && out.contains("waypoints:  4"),
+            "{stack}: {out}"
+        );
+    }
+}
