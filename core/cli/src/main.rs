@@ -8,6 +8,7 @@ mod check;
 mod experiment;
 mod monitor_server;
 mod monitor_view;
+mod new_plugin;
 mod plot;
 mod robot;
 mod run;
@@ -40,6 +41,8 @@ enum Command {
     Sim(sim::SimArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
     Experiment(experiment::ExperimentArgs),
+    /// Write a ready-to-build out-of-tree task plugin (Rust crate or C project).
+    NewPlugin(new_plugin::NewPluginArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -63,5 +66,6 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Monitor(args) => monitor_view::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::NewPlugin(args) => new_plugin::run(args),
     }
 }
