@@ -1,0 +1,428 @@
+//! priostack's cross-host transport: the engine's [`Subscriber`] and
+//! [`Publisher`] over zenoh, for sensor boards (zenoh-pico), a remote robot
+//! bridge and monitoring.
+//!
+//! A zenoh callback runs on zenoh's threads; the cycle thread must neither
+//! wait for them nor allocate. [`ZSubscriber`] therefore copies each payload
+//! (in zenoh's thread) into one of three preallocated 8-byte-aligned buffers
+//! and hands the newest over with one atomic swap (a triple buffer): `poll`
+//! is a load and at most one swap, and `current` reads the buffer the cycle
+//! owns. Messages too large for the buffers are refused and counted.
+//!
+//! [`ZPublisher`] writes each message into a preallocated buffer and `put`s
+//! it (congestion control Drop, express; priority RealTime for messages up to
+//! [`REALTIME_MAX_LEN`]). zenoh's `put` copies the bytes into a buffer of its
+//! own, an allocation per message inside zenoh.
+
+use priostack_engine::io::{Publisher, RecvError, SendError, Subscriber, SubscriberStats};
+use priostack_engine::wire::AlignedBuf;
+use std::cell::UnsafeCell;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+const TRANSPORT: &str = "zenoh";
+
+/// Messages up to this length are published with priority RealTime; larger
+/// ones (point clouds, logs) with DataHigh so they do not delay sensor data.
+pub const REALTIME_MAX_LEN: usize = 64 * 1024;
+
+/// How to open the zenoh session.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ZenohConfig {
+    /// A zenoh JSON5 configuration file (e.g. `configs/zenoh/peer.json5`);
+    /// the fields below override it.
+    pub config_file: Option<PathBuf>,
+    /// `"peer"`, `"client"` or `"router"`.
+    pub mode: Option<String>,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (a router or a peer).
+    pub connect: Vec<String>,
+    /// Discover peers by UDP multicast (off for deterministic set-ups).
+    pub multicast_scouting: bool,
+}
+
+/// Why the session could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum ZenohError {
+    /// The configuration file could not be read or parsed.
+    #[error("zenoh configuration `{path}`: {message}")]
+    ConfigFile {
+        /// The file.
+        path: PathBuf,
+        /// zenoh's reason.
+        message: String,
+    },
+    /// An override was refused.
+    #[error("zenoh configuration key `{key}` = {value}: {message}")]
+    ConfigKey {
+        /// The key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// zenoh's reason.
+        message: String,
+    },
+    /// The session did not open (endpoint in use, router unreachable, ...).
+    #[error("zenoh session (mode {mode}, listen {listen:?}, connect {connect:?}): {message}")]
+    Open {
+        /// Mode asked for.
+        mode: String,
+        /// Listen endpoints.
+        listen: Vec<String>,
+        /// Connect endpoints.
+        connect: Vec<String>,
+        /// zenoh's reason.
+        message: String,
+    },
+    /// A subscriber or publisher could not be declared.
+    #[error("zenoh key `{key}`: cannot declare the {what}: {message}")]
+    Declare {
+        /// The key expression.
+        key: String,
+        /// "subscriber" / "publisher".
+        what: &'static str,
+        /// zenoh's reason.
+        message: String,
+    },
+}
+
+fn json_list(v: &[String]) -> String {
+    let quoted: Vec<String> = v.iter().map(|s| json_string(s)).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+fn json_string(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if c.is_control() => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// The zenoh configuration `cfg` describes.
+pub fn zenoh_config(cfg: &ZenohConfig) -> Result<zenoh::Config, ZenohError> {
+    let mut z = match &cfg.config_file {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| ZenohError::ConfigFile {
+            path: path.clone(),
+            message: e.to_string(),
+        })?,
+        None => zenoh::Config::default(),
+    };
+    let mut set = |key: &'static str, value: String| {
+        z.insert_json5(key, &value)
+            .map_err(|e| ZenohError::ConfigKey {
+                key,
+                value: value.clone(),
+                message: e.to_string(),
+            })
+    };
+    if let Some(mode) = &cfg.mode {
+        set("mode", json_string(mode))?;
+    }
+    if !cfg.listen.is_empty() {
+        set("listen/endpoints", json_list(&cfg.listen))?;
+    }
+    if !cfg.connect.is_empty() {
+        set("connect/endpoints", json_list(&cfg.connect))?;
+    }
+    set(
+        "scouting/multicast/enabled",
+        cfg.multicast_scouting.to_string(),
+    )?;
+    Ok(z)
+}
+
+/// Open a zenoh session as `cfg` says (blocking until it is up).
+pub fn open_session(cfg: &ZenohConfig) -> Result<zenoh::Session, ZenohError> {
+    let z = zenoh_config(cfg)?;
+    zenoh::open(z).wait().map_err(|e| ZenohError::Open {
+        mode: cfg.mode.clone().unwrap_or_else(|| "default".into()),
+        listen: cfg.listen.clone(),
+        connect: cfg.connect.clone(),
+        message: e.to_string(),
+    })
+}
+
+/// Bit of `Handoff::back` set when the buffer there holds a message the
+/// reader has not taken yet.
+const FRESH: u8 = 4;
+const INDEX: u8 = 3;
+
+/// One buffer of the triple buffer.
+struct Slot {
+    buf: UnsafeCell<AlignedBuf>,
+}
+
+/// Three buffers: one the writer (zenoh's callback) fills, one the reader
+/// (the cycle) reads, and the newest finished one in between (`back`).
+struct Handoff {
+    slots: [Slot; 3],
+    back: AtomicU8,
+    received: AtomicU64,
+    overwritten: AtomicU64,
+    refused: AtomicU64,
+}
+
+// SAFETY: the slots are only accessed through the triple-buffer protocol:
+// the writer touches only the slot whose index it owns, the reader only the
+// one it owns, and ownership of the third changes hands through the atomic
+// swap of `back` (AcqRel), which also publishes the slot's contents. The
+// writer is one at a time (zenoh serialises a `callback_mut`).
+unsafe impl Sync for Handoff {}
+
+impl Handoff {
+    fn new(capacity: usize) -> Handoff {
+        let slot = || Slot {
+            buf: UnsafeCell::new(AlignedBuf::with_capacity(capacity)),
+        };
+        Handoff {
+            slots: [slot(), slot(), slot()],
+            // Writer starts with 0, reader with 1, the middle is 2.
+            back: AtomicU8::new(2),
+            received: AtomicU64::new(0),
+            overwritten: AtomicU64::new(0),
+            refused: AtomicU64::new(0),
+        }
+    }
+}
+
+/// Subscribing end of a zenoh key.
+pub struct ZSubscriber {
+    topic: String,
+    handoff: Arc<Handoff>,
+    read: u8,
+    has: bool,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+impl ZSubscriber {
+    /// Subscribe to `key` for messages of up to `max_len` bytes (longer ones
+    /// are refused and counted).
+    pub fn open(
+        session: &zenoh::Session,
+        key: &str,
+        max_len: usize,
+    ) -> Result<ZSubscriber, ZenohError> {
+        let handoff = Arc::new(Handoff::new(max_len));
+        let w = handoff.clone();
+        let mut write: u8 = 0;
+        let sub = session
+            .declare_subscriber(key.to_owned())
+            .callback_mut(move |sample: zenoh::sample::Sample| {
+                let payload = sample.payload();
+                w.received.fetch_add(1, Ordering::Relaxed);
+                let len = payload.len();
+                // SAFETY: slot `write` is owned by this writer (see `Handoff`).
+                let buf = unsafe { &mut *w.slots[usize::from(write)].buf.get() };
+                if len > max_len {
+                    w.refused.fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
+                let dst = buf.spare();
+                let mut at = 0;
+                // Usually one slice; a fragmented message has several.
+                for s in payload.slices() {
+                    dst[at..at + s.len()].copy_from_slice(s);
+                    at += s.len();
+                }
+                buf.set_len(len);
+                let old = w.back.swap(write | FRESH, Ordering::AcqRel);
+                if old & FRESH != 0 {
+                    w.overwritten.fetch_add(1, Ordering::Relaxed);
+                }
+                write = old & INDEX;
+            })
+            .wait()
+            .map_err(|e| ZenohError::Declare {
+                key: key.to_owned(),
+                what: "subscriber",
+                message: e.to_string(),
+            })?;
+        Ok(ZSubscriber {
+            topic: key.to_owned(),
+            handoff,
+            read: 1,
+            has: false,
+            _sub: sub,
+        })
+    }
+}
+
+impl Subscriber for ZSubscriber {
+    fn poll(&mut self) -> Result<bool, RecvError> {
+        if self.handoff.back.load(Ordering::Relaxed) & FRESH == 0 {
+            return Ok(false);
+        }
+        // Only the writer sets FRESH and only this reader clears it, so the
+        // swapped-out value is the fresh buffer.
+        let old = self.handoff.back.swap(self.read, Ordering::AcqRel);
+        self.read = old & INDEX;
+        self.has = true;
+        Ok(true)
+    }
+
+    fn current(&self) -> Option<&[u8]> {
+        if !self.has {
+            return None;
+        }
+        // SAFETY: slot `read` is owned by this reader until the next `poll`
+        // (which needs `&mut self`); the writer never touches it meanwhile.
+        let buf = unsafe { &*self.handoff.slots[usize::from(self.read)].buf.get() };
+        Some(buf.as_bytes())
+    }
+
+    fn stats(&self) -> SubscriberStats {
+        SubscriberStats {
+            received: self.handoff.received.load(Ordering::Relaxed),
+            overwritten: self.handoff.overwritten.load(Ordering::Relaxed),
+            refused: self.handoff.refused.load(Ordering::Relaxed),
+        }
+    }
+
+    fn topic(&self) -> &str {
+        &self.topic
+    }
+}
+
+/// Publishing end of a zenoh key.
+pub struct ZPublisher {
+    topic: String,
+    max_len: usize,
+    buf: AlignedBuf,
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl ZPublisher {
+    /// Publish on `key` messages of up to `max_len` bytes.
+    pub fn open(
+        session: &zenoh::Session,
+        key: &str,
+        max_len: usize,
+    ) -> Result<ZPublisher, ZenohError> {
+        let priority = if max_len <= REALTIME_MAX_LEN {
+            Priority::RealTime
+        } else {
+            Priority::DataHigh
+        };
+        let publisher = session
+            .declare_publisher(key.to_owned())
+            // A late sample is worthless: drop rather than block the cycle.
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .priority(priority)
+            .wait()
+            .map_err(|e| ZenohError::Declare {
+                key: key.to_owned(),
+                what: "publisher",
+                message: e.to_string(),
+            })?;
+        Ok(ZPublisher {
+            topic: key.to_owned(),
+            max_len,
+            buf: AlignedBuf::with_capacity(max_len),
+            publisher,
+        })
+    }
+
+    /// Whether a subscriber is known to match this publisher.
+    pub fn matched(&self) -> bool {
+        self.publisher
+            .matching_status()
+            .wait()
+            .map(|s| s.matching())
+            .unwrap_or(false)
+    }
+}
+
+impl Publisher for ZPublisher {
+    fn publish_with(
+        &mut self,
+        len: usize,
+        fill: &mut dyn FnMut(&mut [u8]),
+    ) -> Result<(), SendError> {
+        if len > self.max_len {
+            return Err(SendError::TooLarge {
+                transport: TRANSPORT,
+                topic: self.topic.clone(),
+                len,
+                max: self.max_len,
+            });
+        }
+        fill(&mut self.buf.spare()[..len]);
+        self.buf.set_len(len);
+        self.publisher
+            .put(self.buf.as_bytes())
+            .wait()
+            .map_err(|e| SendError::Transport {
+                transport: TRANSPORT,
+                topic: self.topic.clone(),
+                message: e.to_string(),
+            })
+    }
+
+    fn topic(&self) -> &str {
+        &self.topic
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_overrides_are_applied() {
+        let cfg = ZenohConfig {
+            mode: Some("client".into()),
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            listen: vec![],
+            ..ZenohConfig::default()
+        };
+        let z = zenoh_config(&cfg).unwrap();
+        assert_eq!(z.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(
+            z.get_json("connect/endpoints").unwrap(),
+            "[\"tcp/127.0.0.1:7447\"]"
+        );
+        assert_eq!(z.get_json("scouting/multicast/enabled").unwrap(), "false");
+    }
+
+    #[test]
+    fn bad_mode_names_the_key() {
+        let cfg = ZenohConfig {
+            mode: Some("satellite".into()),
+            ..ZenohConfig::default()
+        };
+        let e = zenoh_config(&cfg).unwrap_err().to_string();
+        assert!(e.contains("`mode`") && e.contains("satellite"), "{e}");
+    }
+
+    #[test]
+    fn shipped_configs_parse() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/zenoh");
+        for (file, mode) in [("peer.json5", "\"peer\""), ("client.json5", "\"client\"")] {
+            let cfg = ZenohConfig {
+                config_file: Some(root.join(file)),
+                ..ZenohConfig::default()
+            };
+            let z = zenoh_config(&cfg).unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert_eq!(z.get_json("mode").unwrap(), mode, "{file}");
+        }
+    }
+
+    #[test]
+    fn json_strings_are_escaped() {
+        assert_eq!(json_string("a\"b\\c"), "\"a\\\"b\\\\c\"");
+        assert_eq!(json_list(&["x".into(), "y".into()]), "[\"x\",\"y\"]");
+    }
+}
