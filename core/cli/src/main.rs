@@ -4,6 +4,8 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod alloc_count;
+mod bench;
 mod check;
 mod experiment;
 mod plot;
@@ -31,6 +33,8 @@ enum Command {
     Sim(sim::SimArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
     Experiment(experiment::ExperimentArgs),
+    /// Time the stack's cycle on simulated inputs: percentiles, stages, allocations.
+    Bench(bench::BenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -52,5 +56,6 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Run(args) => run::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }

@@ -269,6 +269,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
             ps_inputs: Vec::with_capacity(uses.len()),
             dropped: false,
             report: TaskReport::default(),
+            ns: 0,
         });
     }
 
@@ -305,6 +306,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
         time: 0.0,
         cycle: 0,
         last_cycle_ns: 0,
+        stage_ns: Default::default(),
         kin,
         model,
         stack,

@@ -17,9 +17,11 @@
 //! (no allocation); [`Runtime::describe_fault`] renders it for people.
 
 mod build;
+mod stages;
 mod timing;
 
 pub use build::BuildError;
+pub use stages::{Stage, StageTimes};
 pub use timing::{CycleStats, Pacer, Tick};
 
 use crate::compose::{Composer, Level, LevelStats, Saturator, joint_limit_level};
@@ -226,6 +228,8 @@ struct TaskSlot {
     ps_inputs: Vec<PsInput>,
     dropped: bool,
     report: TaskReport,
+    /// Wall-clock time of the last `update`, ns.
+    ns: u64,
 }
 
 /// Host side of the Jacobian callback: the model and this cycle's frames.
@@ -298,6 +302,7 @@ pub struct Runtime {
     time: f64,
     cycle: u64,
     last_cycle_ns: u64,
+    stage_ns: StageTimes,
 }
 
 impl Runtime {
@@ -406,6 +411,15 @@ impl Runtime {
     pub fn last_cycle_ns(&self) -> u64 {
         self.last_cycle_ns
     }
+    /// Wall-clock time of each [`Stage`] of the last `step`, ns.
+    pub fn stage_ns(&self) -> &StageTimes {
+        &self.stage_ns
+    }
+    /// Wall-clock time of task `index`'s plugin `update` in the last `step`,
+    /// ns (0 when it did not run).
+    pub fn task_ns(&self, index: usize) -> u64 {
+        self.tasks.get(index).map_or(0, |t| t.ns)
+    }
 
     /// A human-readable description of a fault, naming the task or input.
     pub fn describe_fault(&self, fault: &Fault) -> String {
@@ -504,6 +518,7 @@ impl Runtime {
         }
         self.cycle += 1;
         self.time = time;
+        self.stage_ns = StageTimes::default();
         let start = *self.start_time.get_or_insert(time);
         if q.len() != self.model.dof() || !q.iter().all(|v| v.is_finite()) || !time.is_finite() {
             self.begin_stop(Fault::BadState);
@@ -522,16 +537,27 @@ impl Runtime {
                 }
             }
         }
+        let t_kin = Instant::now();
+        self.stage_ns.0[Stage::Kinematics as usize] = ns_between(started, t_kin);
         self.update_inputs(time, start, samples);
+        let t_perc = Instant::now();
+        self.stage_ns.0[Stage::Perception as usize] = ns_between(t_kin, t_perc);
         if self.status == Status::Running {
             self.run_tasks(time, q, samples);
         }
-        if self.status == Status::Running {
-            self.compose(q);
+        let t_tasks = Instant::now();
+        self.stage_ns.0[Stage::Tasks as usize] = ns_between(t_perc, t_tasks);
+        let limits_start = if self.status == Status::Running {
+            self.compose(q)
         } else {
+            let now = Instant::now();
             self.decelerate();
-        }
-        self.last_cycle_ns = started.elapsed().as_nanos() as u64;
+            now
+        };
+        let end = Instant::now();
+        self.stage_ns.0[Stage::Composition as usize] = ns_between(t_tasks, limits_start);
+        self.stage_ns.0[Stage::Limits as usize] = ns_between(limits_start, end);
+        self.last_cycle_ns = ns_between(started, end);
         Ok(&self.command)
     }
 
@@ -610,6 +636,7 @@ impl Runtime {
         for (ti, slot) in self.tasks.iter_mut().enumerate() {
             slot.report.ran = false;
             slot.report.rows = 0;
+            slot.ns = 0;
             if slot.dropped {
                 continue;
             }
@@ -700,7 +727,10 @@ impl Runtime {
                 phase: 0,
                 flags: 0,
             };
-            let fault = match slot.instance.update(&ctx, &mut out) {
+            let t0 = Instant::now();
+            let result = slot.instance.update(&ctx, &mut out);
+            slot.ns = t0.elapsed().as_nanos() as u64;
+            let fault = match result {
                 Err(e) => {
                     self.faults.task_errors += 1;
                     Some(Fault::TaskError {
@@ -742,7 +772,8 @@ impl Runtime {
         }
     }
 
-    fn compose(&mut self, q: &[f64]) {
+    /// Composes and saturates; returns when the limits stage began.
+    fn compose(&mut self, q: &[f64]) -> Instant {
         let n = self.model.dof();
         self.composer.begin();
         let rows = joint_limit_level(
@@ -760,9 +791,10 @@ impl Runtime {
         )) {
             Ok(s) => self.jl_stats = s,
             Err(_) => {
+                let now = Instant::now();
                 self.begin_stop(Fault::BadState);
                 self.decelerate();
-                return;
+                return now;
             }
         }
         let mut refused = None;
@@ -802,9 +834,10 @@ impl Runtime {
         if let Some(f) = refused {
             self.begin_stop(f);
         }
+        let limits = Instant::now();
         if self.status != Status::Running {
             self.decelerate();
-            return;
+            return limits;
         }
         self.command.copy_from_slice(self.composer.qdot());
         match self.saturator.apply(q, &mut self.command) {
@@ -819,6 +852,7 @@ impl Runtime {
                 self.decelerate();
             }
         }
+        limits
     }
 
     /// Safe-stop command: the last command scaled down as a whole so that no
@@ -843,6 +877,10 @@ impl Runtime {
         }
         self.saturator.reset(&self.command);
     }
+}
+
+fn ns_between(from: Instant, to: Instant) -> u64 {
+    to.saturating_duration_since(from).as_nanos() as u64
 }
 
 fn input_kind_code(kind: InputKind) -> u32 {
