@@ -371,6 +371,14 @@ impl Runtime {
             _ => &[],
         }
     }
+    /// Filtered points (base frame) and their DBSCAN labels (−1 = noise) of
+    /// the last ToF frame of input `index` (empty for other kinds).
+    pub fn tof_clusters(&self, input: usize) -> (&[nalgebra::Point3<f64>], &[i32]) {
+        match self.inputs.get(input).map(|i| &i.perception) {
+            Some(Perception::Tof { extractor, .. }) => (extractor.points(), extractor.labels()),
+            _ => (&[], &[]),
+        }
+    }
     /// True when input `index` was stale on the last cycle.
     pub fn input_stale(&self, input: usize) -> bool {
         self.inputs.get(input).is_some_and(|i| i.stale)
@@ -410,6 +418,14 @@ impl Runtime {
     /// Wall-clock duration of the last `step`, ns.
     pub fn last_cycle_ns(&self) -> u64 {
         self.last_cycle_ns
+    }
+    /// The joint limits the saturator and the joint-limit level enforce.
+    pub fn limits(&self) -> &crate::compose::JointLimitsConfig {
+        self.saturator.config()
+    }
+    /// The composer's regularisation and projector settings.
+    pub fn composer_config(&self) -> &crate::compose::ComposerConfig {
+        self.composer.config()
     }
     /// Wall-clock time of each [`Stage`] of the last `step`, ns.
     pub fn stage_ns(&self) -> &StageTimes {
