@@ -278,6 +278,7 @@ fn tof(c: &mut Criterion) {
             .expect("tof frame");
         assert!(found >= rings, "{found} obstacles from {rings} rings");
         clouds.push(ex.points().to_vec());
+        eprintln!(ex.points().len());
         g.bench_with_input(
             BenchmarkId::from_parameter(calib.total_zones()),
             &rings,

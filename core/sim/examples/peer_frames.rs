@@ -4,7 +4,12 @@
 //! outputs (contacts, ToF points and DBSCAN labels, obstacles, the command)
 //! and its stage times, as one JSON file.
 //!
-//! `cargo run --release -p priostack-sim --example peer_frames -- OUT.json [SECONDS] [STACK]`
+//! Cycles before `FROM` are run but stored only as (t, q) so the peer can
+//! replay the trajectory task's phase machine; the first stored cycle carries
+//! the latest frame of each input with the q at which it arrived, and the
+//! command of the cycle before (the saturator's state).
+//!
+//! `cargo run --release -p priostack-sim --example peer_frames -- OUT.json [FROM] [TO] [STACK]`
 
 use std::path::{Path, PathBuf};
 
@@ -32,10 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let out = args
         .get(1)
-        .ok_or("usage: peer_frames OUT.json [SECONDS] [STACK]")?;
-    let seconds: f64 = args.get(2).map_or(Ok(20.0), |s| s.parse())?;
+        .ok_or("usage: peer_frames OUT.json [FROM] [TO] [STACK]")?;
+    let from: f64 = args.get(2).map_or(Ok(120.0), |s| s.parse())?;
+    let seconds: f64 = args.get(3).map_or(Ok(135.0), |s| s.parse())?;
     let stack_rel = args
-        .get(3)
+        .get(4)
         .cloned()
         .unwrap_or_else(|| "configs/stacks/proxy_tact.toml".into());
     let stack_path = repo(&stack_rel);
@@ -143,6 +149,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut ls = Lockstep::new(rt, scene, 0, config)?;
     let mut cycles = Vec::new();
+    let mut prefix = Vec::new();
+    let mut latest: Vec<Option<Value>> = vec![None; kinds.len()];
+    let mut qdot_prev = vec![0.0; model.dof()];
     let mut last_seq: Vec<Option<u64>> = vec![None; kinds.len()];
     let (mut contact_cycles, mut obstacle_cycles) = (0, 0);
     while ls.sim.time() < seconds {
@@ -168,8 +177,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             frames.extend(f);
         }
+        for f in &frames {
+            let i = f["input"].as_u64().unwrap_or(0) as usize;
+            let mut f = f.clone();
+            f["q_arrival"] = json!(q);
+            latest[i] = Some(f);
+        }
         ls.control()?;
         let rt = &ls.runtime;
+        if t < from {
+            prefix.push(json!([t, q]));
+            qdot_prev.copy_from_slice(rt.command());
+            ls.actuate();
+            continue;
+        }
+        let first = cycles.is_empty();
+        // The first stored cycle replays the latest frame of every input.
+        let frames: Vec<Value> = if first {
+            latest
+                .iter()
+                .flatten()
+                .map(|f| {
+                    let mut f = f.clone();
+                    let new = frames.iter().any(|g| g["input"] == f["input"]);
+                    f["replayed"] = json!(!new);
+                    f
+                })
+                .collect()
+        } else {
+            frames
+        };
         let mut outputs = Vec::new();
         for f in &frames {
             let i = f["input"].as_u64().unwrap_or(0) as usize;
@@ -216,6 +253,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         json!(ls.runtime.task_names().collect::<Vec<_>>()),
     );
     let n = cycles.len();
+    header.insert("from".into(), json!(from));
+    header.insert("prefix".into(), Value::Array(prefix));
+    header.insert("qdot_prev".into(), json!(qdot_prev));
     header.insert("cycles".into(), Value::Array(cycles));
     std::fs::write(out, serde_json::to_string(&Value::Object(header))?)?;
     eprintln!(

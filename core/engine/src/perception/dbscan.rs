@@ -27,16 +27,31 @@ pub struct Dbscan {
     bucket: Vec<u32>,
     bucket_start: Vec<u32>,
     order: Vec<u32>,
+    /// Points and cells in bucket order, so a region query scans contiguous memory.
+    sorted_point: Vec<[f64; 3]>,
+    sorted_cell: Vec<[i64; 3]>,
     queue: Vec<u32>,
+    /// Region-query result of the point being expanded.
+    neighbours: Vec<u32>,
     cursor: Vec<u32>,
 }
 
+/// Bucket of a cell: a mixed hash of the (x, y) column plus z, so the three
+/// cells z−1, z, z+1 of a column are adjacent buckets and a region query
+/// reads 9 contiguous bucket ranges instead of 27 scattered ones.
 #[inline]
-fn hash(c: [i64; 3]) -> u64 {
-    // Large odd multipliers spread neighbouring cells over the table.
-    (c[0] as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (c[1] as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ (c[2] as u64).wrapping_mul(0x1656_67B1_9E37_79F9)
+fn column_hash(x: i64, y: i64) -> u64 {
+    // Odd multipliers, then a multiply-xorshift so the low bits the mask keeps
+    // depend on all bits of both coordinates.
+    let h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    let h = (h ^ (h >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h ^ (h >> 29)
+}
+
+#[inline]
+fn bucket(c: [i64; 3], mask: usize) -> usize {
+    (column_hash(c[0], c[1]).wrapping_add(c[2] as u64) as usize) & mask
 }
 
 impl Dbscan {
@@ -50,7 +65,10 @@ impl Dbscan {
             bucket: vec![0; max_points],
             bucket_start: vec![0; buckets + 1],
             order: vec![0; max_points],
+            sorted_point: vec![[0.0; 3]; max_points],
+            sorted_cell: vec![[0; 3]; max_points],
             queue: vec![0; max_points],
+            neighbours: vec![0; max_points],
             cursor: vec![0; buckets],
         }
     }
@@ -91,10 +109,12 @@ impl Dbscan {
         let min_points = min_points.max(1);
         let eps2 = eps * eps;
         let inv = 1.0 / eps;
-        let mask = self.mask;
+        // A table of about 2n buckets (not 2·max_points) keeps small clouds'
+        // bucket table in L1.
+        let mask = (2 * n).max(4).next_power_of_two().min(self.mask + 1) - 1;
 
         // Bin: cell coordinates and bucket per point, counting sort by bucket.
-        self.bucket_start.fill(0);
+        self.bucket_start[..mask + 2].fill(0);
         for (k, p) in points.iter().enumerate() {
             // `as` saturates (NaN → 0): such points fail every distance test.
             let c = [
@@ -103,17 +123,21 @@ impl Dbscan {
                 (p.z * inv).floor() as i64,
             ];
             self.cell[k] = c;
-            let b = (hash(c) as usize) & mask;
+            let b = bucket(c, mask);
             self.bucket[k] = b as u32;
             self.bucket_start[b + 1] += 1;
         }
         for b in 0..=mask {
             self.bucket_start[b + 1] += self.bucket_start[b];
         }
-        self.cursor.copy_from_slice(&self.bucket_start[..=mask]);
+        self.cursor[..=mask].copy_from_slice(&self.bucket_start[..=mask]);
         for k in 0..n {
             let b = self.bucket[k] as usize;
-            self.order[self.cursor[b] as usize] = k as u32;
+            let slot = self.cursor[b] as usize;
+            self.order[slot] = k as u32;
+            let p = &points[k];
+            self.sorted_point[slot] = [p.x, p.y, p.z];
+            self.sorted_cell[slot] = self.cell[k];
             self.cursor[b] += 1;
         }
 
@@ -122,15 +146,21 @@ impl Dbscan {
             cell: &self.cell[..n],
             bucket_start: &self.bucket_start,
             order: &self.order[..n],
+            point: &self.sorted_point[..n],
+            sorted_cell: &self.sorted_cell[..n],
         };
         let queue = &mut self.queue;
+        let nb = &mut self.neighbours;
         labels.fill(UNVISITED);
         let mut clusters = 0usize;
         for i in 0..n {
             if labels[i] != UNVISITED {
                 continue;
             }
-            if grid.count(points, i, eps2, min_points) < min_points {
+            // One region query per visited point: its size decides core or
+            // not, and the same list is expanded.
+            let found = grid.region(points, i, eps2, nb);
+            if found < min_points {
                 labels[i] = NOISE;
                 continue;
             }
@@ -139,26 +169,36 @@ impl Dbscan {
             labels[i] = c;
             // A point enters the queue only when it leaves UNVISITED, so at
             // most n entries are ever pushed.
-            let (mut head, mut tail) = (0, 1);
-            queue[0] = i as u32;
+            let mut tail = 0;
+            expand(&nb[..found], labels, queue, &mut tail, c);
+            let mut head = 0;
             while head < tail {
                 let p = queue[head] as usize;
                 head += 1;
-                if p != i && grid.count(points, p, eps2, min_points) < min_points {
+                let found = grid.region(points, p, eps2, nb);
+                if found < min_points {
                     continue; // border point: joins, is not expanded
                 }
-                grid.for_each(points, p, eps2, |q| {
-                    if labels[q] == UNVISITED {
-                        labels[q] = c;
-                        queue[tail] = q as u32;
-                        tail += 1;
-                    } else if labels[q] == NOISE {
-                        labels[q] = c;
-                    }
-                });
+                expand(&nb[..found], labels, queue, &mut tail, c);
             }
         }
         clusters
+    }
+}
+
+/// Labels the region `nb` of a core point with cluster `c`: unvisited points
+/// join and are queued for expansion, noise points join as border points.
+#[inline]
+fn expand(nb: &[u32], labels: &mut [i32], queue: &mut [u32], tail: &mut usize, c: i32) {
+    for &q in nb {
+        let q = q as usize;
+        if labels[q] == UNVISITED {
+            labels[q] = c;
+            queue[*tail] = q as u32;
+            *tail += 1;
+        } else if labels[q] == NOISE {
+            labels[q] = c;
+        }
     }
 }
 
@@ -167,45 +207,54 @@ struct Grid<'a> {
     mask: usize,
     cell: &'a [[i64; 3]],
     bucket_start: &'a [u32],
+    /// Original index of each bucket-ordered entry.
     order: &'a [u32],
+    /// Coordinates and cell of each bucket-ordered entry.
+    point: &'a [[f64; 3]],
+    sorted_cell: &'a [[i64; 3]],
 }
 
 impl Grid<'_> {
-    /// Calls `f` for every point within `eps` of point `i` (itself included).
+    /// Writes the indices of every point within `eps` of point `i` (itself
+    /// included) to `out` and returns how many.
     #[inline]
-    fn for_each(&self, points: &[Point3<f64>], i: usize, eps2: f64, mut f: impl FnMut(usize)) {
+    fn region(&self, points: &[Point3<f64>], i: usize, eps2: f64, out: &mut [u32]) -> usize {
         let ci = self.cell[i];
         let pi = points[i];
+        let mut found = 0;
+        let z = ci[2];
         for dx in -1..=1 {
             for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let c = [
-                        ci[0].wrapping_add(dx),
-                        ci[1].wrapping_add(dy),
-                        ci[2].wrapping_add(dz),
-                    ];
-                    let b = (hash(c) as usize) & self.mask;
-                    let range = self.bucket_start[b] as usize..self.bucket_start[b + 1] as usize;
-                    for &q in &self.order[range] {
-                        let q = q as usize;
-                        // Another cell hashed into this bucket is skipped, so no
+                let (x, y) = (ci[0].wrapping_add(dx), ci[1].wrapping_add(dy));
+                let b = (column_hash(x, y).wrapping_add(z as u64) as usize) & self.mask;
+                // Buckets b−1, b, b+1 hold cells z−1, z, z+1 of this column
+                // (and anything hashed there): one contiguous range unless it wraps.
+                let mut scan = |lo: usize, hi: usize| {
+                    for k in self.bucket_start[lo] as usize..self.bucket_start[hi] as usize {
+                        let c = self.sorted_cell[k];
+                        // Other cells hashed into these buckets are skipped, so no
                         // point is seen twice.
-                        if self.cell[q] == c && (points[q] - pi).norm_squared() <= eps2 {
-                            f(q);
+                        if c[0] != x || c[1] != y || c[2].wrapping_sub(z).unsigned_abs() > 1 {
+                            continue;
                         }
+                        let q = self.point[k];
+                        let (dx, dy, dz) = (q[0] - pi.x, q[1] - pi.y, q[2] - pi.z);
+                        if dx * dx + dy * dy + dz * dz <= eps2 {
+                            out[found] = self.order[k];
+                            found += 1;
+                        }
+                    }
+                };
+                if b >= 1 && b < self.mask {
+                    scan(b - 1, b + 2);
+                } else {
+                    for bb in [b.wrapping_sub(1) & self.mask, b, (b + 1) & self.mask] {
+                        scan(bb, bb + 1);
                     }
                 }
             }
         }
-    }
-
-    /// Number of points within `eps` of point `i`, capped at `enough`.
-    #[inline]
-    fn count(&self, points: &[Point3<f64>], i: usize, eps2: f64, enough: usize) -> usize {
-        let mut count = 0;
-        // Counting everything is at most 27 cells; the cap only saves work.
-        self.for_each(points, i, eps2, |_| count += 1);
-        count.min(enough)
+        found
     }
 }
 
