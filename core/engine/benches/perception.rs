@@ -278,6 +278,11 @@ fn tof(c: &mut Criterion) {
             .expect("tof frame");
         assert!(found >= rings, "{found} obstacles from {rings} rings");
         clouds.push(ex.points().to_vec());
+        println!(
+            "tof cloud: {} zones, {} points after filters, {found} obstacles",
+            calib.total_zones(),
+            ex.points().len()
+        );
         eprintln!(ex.points().len());
         g.bench_with_input(
             BenchmarkId::from_parameter(calib.total_zones()),
