@@ -294,6 +294,10 @@ pub struct Composer {
     d: Vec<f64>,
     dq: Vec<f64>,
     sorted: Vec<f64>,
+    /// The active rows of a partially active level: Jacobian, reference, activation.
+    cj: Vec<f64>,
+    cr: Vec<f64>,
+    ca: Vec<f64>,
 }
 
 impl Composer {
@@ -320,6 +324,9 @@ impl Composer {
             d: vec![0.0; max_rows * dof],
             dq: vec![0.0; dof],
             sorted: vec![0.0; max_rows],
+            cj: vec![0.0; max_rows * dof],
+            cr: vec![0.0; max_rows],
+            ca: vec![0.0; max_rows],
         };
         c.begin();
         c
@@ -398,10 +405,56 @@ impl Composer {
     /// Adds the next level in priority order. Allocation-free. On error nothing changes.
     pub fn add(&mut self, level: &Level<'_>) -> Result<LevelStats, ComposeError> {
         self.validate(level)?;
-        let (m, n) = (level.rows, self.dof);
+        let (rows, n) = (level.rows, self.dof);
+        // Rows with activation 0 are zero rows of A^{1/2}X and zero columns of
+        // A^{3/2}: the Jacobi SVD never rotates them and they add exact zeros
+        // everywhere, so dropping them gives the same q̇ and P bit for bit and
+        // makes an inactive level (the joint-limit task far from the limits,
+        // an obstacle beyond d̄) nearly free.
+        if level.activation.iter().all(|&a| a > 0.0) {
+            return self.add_active(level, level.jacobian, level.reference, level.activation);
+        }
+        let (mut cj, mut cr, mut ca) = (
+            std::mem::take(&mut self.cj),
+            std::mem::take(&mut self.cr),
+            std::mem::take(&mut self.ca),
+        );
+        let mut m = 0;
+        for i in 0..rows {
+            if level.activation[i] > 0.0 {
+                cj[m * n..(m + 1) * n].copy_from_slice(&level.jacobian[i * n..(i + 1) * n]);
+                if level.form == Form::Reference {
+                    cr[m] = level.reference[i];
+                }
+                ca[m] = level.activation[i];
+                m += 1;
+            }
+        }
+        let reference = if level.form == Form::Reference {
+            &cr[..m]
+        } else {
+            &cr[..0]
+        };
+        let result = self.add_active(level, &cj[..m * n], reference, &ca[..m]);
+        (self.cj, self.cr, self.ca) = (cj, cr, ca);
+        let mut stats = result?;
+        // The dropped rows have singular value 0.
+        if m < rows.min(n) {
+            stats.min_singular = 0.0;
+        }
+        Ok(stats)
+    }
+
+    /// [`Composer::add`] on the level's active rows `jac`, `reference`, `act`.
+    fn add_active(
+        &mut self,
+        level: &Level<'_>,
+        jac: &[f64],
+        reference: &[f64],
+        act: &[f64],
+    ) -> Result<LevelStats, ComposeError> {
+        let (m, n) = (act.len(), self.dof);
         let svo = self.config.svo();
-        let jac = level.jacobian;
-        let act = level.activation;
 
         // X = J P and A^{1/2} X.
         for i in 0..m {
@@ -451,7 +504,7 @@ impl Composer {
                 for i in 0..m {
                     let ji = &jac[i * n..(i + 1) * n];
                     let jq: f64 = ji.iter().zip(&self.qdot).map(|(j, q)| j * q).sum();
-                    self.t[i] = self.a32[i] * (level.reference[i] - jq);
+                    self.t[i] = self.a32[i] * (reference[i] - jq);
                 }
                 for i in 0..m {
                     let qi = &q[i * m..(i + 1) * m];
@@ -540,7 +593,7 @@ impl Composer {
                 .map(|i| {
                     let ji = &jac[i * n..(i + 1) * n];
                     let jq: f64 = ji.iter().zip(&self.qdot).map(|(j, q)| j * q).sum();
-                    let e = act[i] * (level.reference[i] - jq);
+                    let e = act[i] * (reference[i] - jq);
                     e * e
                 })
                 .sum::<f64>()

@@ -812,3 +812,41 @@ fn joint_limit_task_holds_a_joint_at_its_limit_against_lower_tasks() {
     assert!(c.qdot()[0] < 0.0);
     assert!((c.qdot()[1] - 0.3).abs() < 1e-12, "other joints free");
 }
+
+/// Rows with activation 0 have no effect: a level with extra inactive rows
+/// (whatever their Jacobian and reference) gives exactly the q̇, projector and
+/// rank of the same level without them.
+#[test]
+fn inactive_rows_change_nothing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let n = 7;
+    for _ in 0..50 {
+        let top: Vec<f64> = (0..2 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let j: Vec<f64> = (0..3 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let x: Vec<f64> = (0..3).map(|_| rng.random_range(-0.1..0.1)).collect();
+        let a: Vec<f64> = (0..3).map(|_| rng.random_range(0.01..1.0)).collect();
+        // The same three rows interleaved with two inactive ones.
+        let junk: Vec<f64> = (0..n).map(|_| rng.random_range(-10.0..10.0)).collect();
+        let mut j5 = Vec::new();
+        j5.extend_from_slice(&junk);
+        j5.extend_from_slice(&j[..2 * n]);
+        j5.extend_from_slice(&junk);
+        j5.extend_from_slice(&j[2 * n..]);
+        let x5 = [3.0, x[0], x[1], -7.0, x[2]];
+        let a5 = [0.0, a[0], a[1], 0.0, a[2]];
+        let run = |jac: &[f64], xr: &[f64], act: &[f64], rows: usize| {
+            let mut c = Composer::new(n, 5, ComposerConfig::default());
+            c.add(&Level::reference(2, &top, &[0.02, -0.01], &[1.0, 0.5]))
+                .unwrap();
+            let s = c.add(&Level::reference(rows, jac, xr, act)).unwrap();
+            (c.qdot().to_vec(), c.projector().to_vec(), s)
+        };
+        let (q3, p3, s3) = run(&j, &x, &a, 3);
+        let (q5, p5, s5) = run(&j5, &x5, &a5, 5);
+        assert_eq!(q3, q5);
+        assert_eq!(p3, p5);
+        assert_eq!(s3.rank, s5.rank);
+        assert_eq!(s3.residual, s5.residual);
+        assert_eq!(s5.min_singular, 0.0, "inactive rows have singular value 0");
+    }
+}
