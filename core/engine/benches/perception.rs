@@ -283,7 +283,6 @@ fn tof(c: &mut Criterion) {
             calib.total_zones(),
             ex.points().len()
         );
-        eprintln!(ex.points().len());
         g.bench_with_input(
             BenchmarkId::from_parameter(calib.total_zones()),
             &rings,
