@@ -189,6 +189,9 @@ pub enum CycleError {
     },
 }
 
+// One per input, built once and never moved on the hot path: boxing the
+// extractors would only add an indirection.
+#[allow(clippy::large_enum_variant)]
 enum Perception {
     None,
     Skin {

@@ -131,11 +131,10 @@ impl Dbscan {
             self.bucket_start[b + 1] += self.bucket_start[b];
         }
         self.cursor[..=mask].copy_from_slice(&self.bucket_start[..=mask]);
-        for k in 0..n {
+        for (k, p) in points.iter().enumerate() {
             let b = self.bucket[k] as usize;
             let slot = self.cursor[b] as usize;
             self.order[slot] = k as u32;
-            let p = &points[k];
             self.sorted_point[slot] = [p.x, p.y, p.z];
             self.sorted_cell[slot] = self.cell[k];
             self.cursor[b] += 1;
