@@ -4,6 +4,8 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod alloc_count;
+mod bench;
 mod check;
 mod experiment;
 mod monitor_server;
@@ -43,6 +45,8 @@ enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Write a ready-to-build out-of-tree task plugin (Rust crate or C project).
     NewPlugin(new_plugin::NewPluginArgs),
+    /// Time the stack's cycle on simulated inputs: percentiles, stages, allocations.
+    Bench(bench::BenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -67,5 +71,6 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::NewPlugin(args) => new_plugin::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }
