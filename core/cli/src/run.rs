@@ -191,7 +191,8 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
             // Refused state: the runtime gets an empty q and stops safely.
             _ => &[][..],
         };
-        let command = runtime.step(time, q, &samples[..n])?;
+        runtime.step(time, q, &samples[..n])?;
+        let command = runtime.command();
         let flags = if runtime.status() == Status::Running {
             0
         } else {
