@@ -196,7 +196,10 @@ pub fn sequence_preserved(tut: &dyn TransportUnderTest) {
         let x = port.sample().expect("sample after arrival");
         assert_eq!(x.sequence, k, "{topic}");
         // `send_tactile` stamps 1000 + k ns; the port's epoch is 0.
-        assert!((x.stamp - (1_000 + k) as f64 * 1e-9).abs() < 1e-15, "{topic}");
+        assert!(
+            (x.stamp - (1_000 + k) as f64 * 1e-9).abs() < 1e-15,
+            "{topic}"
+        );
         let h = wire::header(port.peek().expect("bytes")).expect("header");
         assert_eq!((h.publisher, h.sequence), (11, k));
     }

@@ -109,11 +109,7 @@ impl TransportUnderTest for LocalTransport {
     fn subscriber(&self, topic: &str, max_len: usize, depth: usize) -> Box<dyn Subscriber> {
         self.with_topic(topic, max_len, depth, |t| {
             *t.subscribed.lock().expect("poisoned") = true;
-            Box::new(
-                t.subscriber
-                    .take()
-                    .expect("one subscriber per local topic"),
-            )
+            Box::new(t.subscriber.take().expect("one subscriber per local topic"))
         })
     }
 

@@ -21,7 +21,10 @@ const COUNT: u64 = 20;
 #[ignore = "needs PRIOSTACK_PYTHON pointing to a Python with iceoryx2 0.10"]
 fn python_publisher_reaches_a_rust_input_port() {
     let python = std::env::var("PRIOSTACK_PYTHON").expect("PRIOSTACK_PYTHON");
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/publish_tactile.py");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/publish_tactile.py"
+    );
     let topic = format!("priostack-test/{}/python", std::process::id());
     let node = Iox2Node::new(&format!("priostack-py-{}", std::process::id())).expect("node");
     let len = wire::tactile_len(TAXELS);
@@ -60,6 +63,11 @@ fn python_publisher_reaches_a_rust_input_port() {
     assert_eq!(port.stats().undecodable, 0);
     let h = wire::header(port.peek().expect("bytes")).expect("header");
     assert_eq!(h.publisher, 4242);
-    child.stdin.take().expect("stdin").write_all(b"\n").expect("release child");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(b"\n")
+        .expect("release child");
     assert!(child.wait().expect("python exit").success());
 }

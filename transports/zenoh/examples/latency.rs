@@ -97,14 +97,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             std::hint::black_box(b[b.len() - 1]);
             g.fetch_add(1, Ordering::Release);
         })
-        .wait().map_err(|e| e.to_string())?;
+        .wait()
+        .map_err(|e| e.to_string())?;
     let publisher = pubs
         .declare_publisher(key)
         .congestion_control(CongestionControl::Drop)
         .express(true)
         .priority(Priority::RealTime)
-        .wait().map_err(|e| e.to_string())?;
-    while !publisher.matching_status().wait().map_err(|e| e.to_string())?.matching() {
+        .wait()
+        .map_err(|e| e.to_string())?;
+    while !publisher
+        .matching_status()
+        .wait()
+        .map_err(|e| e.to_string())?
+        .matching()
+    {
         std::thread::sleep(Duration::from_millis(10));
     }
     let mut msg = wire::AlignedBuf::with_capacity(len);
@@ -113,7 +120,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut times = Vec::with_capacity(N);
     for i in 0..N + WARMUP {
         let t0 = Instant::now();
-        publisher.put(msg.as_bytes()).wait().map_err(|e| e.to_string())?;
+        publisher
+            .put(msg.as_bytes())
+            .wait()
+            .map_err(|e| e.to_string())?;
         while got.load(Ordering::Acquire) < i as u64 + 1 {
             std::hint::spin_loop();
         }
