@@ -172,8 +172,9 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
         let tick = pacer.wait();
         if tick.consecutive >= stack.limits.max_overruns && runtime.status() == Status::Running {
             eprintln!("{} consecutive overruns: safe stop", tick.consecutive);
-            runtime.request_stop();
         }
+        // The engine counts the overrun and owns the stop policy.
+        runtime.note_tick(tick);
         let t0 = Instant::now();
         for p in &mut ports {
             p.poll();
@@ -262,8 +263,8 @@ fn run_in_process(args: &RunArgs, runtime: Runtime) -> Result<()> {
         let tick = pacer.wait();
         if tick.consecutive >= max_overruns && ls.runtime.status() == Status::Running {
             eprintln!("{} consecutive overruns: safe stop", tick.consecutive);
-            ls.runtime.request_stop();
         }
+        ls.runtime.note_tick(tick);
         let t0 = Instant::now();
         let info = ls.control()?;
         stats.record(t0.elapsed().as_nanos() as u64);

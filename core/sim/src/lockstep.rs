@@ -11,9 +11,9 @@
 use crate::{Scene, SimConfig, SimError, Simulator};
 use priostack_abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
 use priostack_engine::config::{InputKind, Stack};
-use priostack_engine::robot::RobotModel;
 use priostack_engine::cycle::{InputSample, Runtime, SampleData, Status};
 use priostack_engine::perception::{SkinCalibration, TofCalibration};
+use priostack_engine::robot::RobotModel;
 use priostack_engine::wire::{self, AlignedBuf, Stamper};
 
 /// Most inputs a lockstep run can feed (sample slots live on the stack).
@@ -94,6 +94,22 @@ impl Lockstep {
             state: AlignedBuf::with_capacity(wire::joint_state_len(dof)),
             stamper: Stamper::new(1),
         })
+    }
+
+    /// Hot stack swap at this cycle boundary ([`Runtime::swap`]): the next
+    /// period runs `next`, fed with whatever inputs it declares. Returns the
+    /// old runtime; on refusal the old one keeps running.
+    pub fn swap_runtime(
+        &mut self,
+        next: Runtime,
+    ) -> Result<Runtime, priostack_engine::cycle::SwapError> {
+        if next.input_names().count() > MAX_INPUTS {
+            return Err(priostack_engine::cycle::SwapError::Inputs(MAX_INPUTS));
+        }
+        let kinds: Vec<InputKind> = next.input_kinds().collect();
+        let old = self.runtime.swap(next)?;
+        self.sources = kinds;
+        Ok(old)
     }
 
     /// One control period: [`Lockstep::control`] then [`Lockstep::actuate`].

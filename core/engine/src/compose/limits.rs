@@ -215,12 +215,18 @@ pub struct SaturationReport {
     pub acceleration_scale: f64,
     /// Joint that set `acceleration_scale`.
     pub acceleration_joint: Option<usize>,
+    /// First joint that had to brake on its own for its position limit (the direction
+    /// of the command was given up for it).
+    pub braking_joint: Option<usize>,
 }
 
 impl SaturationReport {
     /// True when any limit changed the command.
     pub fn saturated(&self) -> bool {
-        self.velocity_scale < 1.0 || self.position_scale < 1.0 || self.acceleration_scale < 1.0
+        self.velocity_scale < 1.0
+            || self.position_scale < 1.0
+            || self.acceleration_scale < 1.0
+            || self.braking_joint.is_some()
     }
 }
 
@@ -230,6 +236,9 @@ pub struct Saturator {
     cfg: JointLimitsConfig,
     dt: f64,
     last: Vec<f64>,
+    /// `(last − the command before) / dt`: where a jerk-limited brake starts from.
+    accel: Vec<f64>,
+    jerk_max: Option<Vec<f64>>,
 }
 
 impl Saturator {
@@ -255,7 +264,117 @@ impl Saturator {
             cfg,
             dt,
             last: vec![0.0; n],
+            accel: vec![0.0; n],
+            jerk_max: None,
         })
+    }
+
+    /// Sets the joint jerk limits (rad/s³) that [`brake`](Self::brake) respects; `None` =
+    /// brake within the acceleration limits only.
+    pub fn set_jerk_limits(&mut self, jerk_max: Option<Vec<f64>>) -> Result<(), LimitsConfigError> {
+        if let Some(j) = &jerk_max {
+            if j.len() != self.cfg.dof() {
+                return Err(LimitsConfigError::Length {
+                    field: "jerk_max",
+                    expected: self.cfg.dof(),
+                    found: j.len(),
+                });
+            }
+            if let Some((joint, &value)) = j
+                .iter()
+                .enumerate()
+                .find(|(_, v)| !(v.is_finite() && **v > 0.0))
+            {
+                return Err(LimitsConfigError::NotPositive {
+                    field: "jerk_max",
+                    joint,
+                    value,
+                });
+            }
+        }
+        self.jerk_max = jerk_max;
+        Ok(())
+    }
+
+    /// The jerk limits [`brake`](Self::brake) respects.
+    pub fn jerk_limits(&self) -> Option<&[f64]> {
+        self.jerk_max.as_deref()
+    }
+
+    /// The acceleration of the last command, `(last − previous) / dt`.
+    pub fn last_acceleration(&self) -> &[f64] {
+        &self.accel
+    }
+
+    /// One cycle of a safe stop, written into `out`: decelerates the last command toward
+    /// zero and returns true once every joint is at zero. Allocation-free.
+    ///
+    /// With jerk limits each joint follows the fastest discrete profile that changes its
+    /// acceleration by at most `jerk_max_i·dt` per cycle, never exceeds `qdd_max_i`, and
+    /// reaches zero velocity and zero acceleration together without reversing. Without
+    /// them the whole vector is scaled down (direction kept) so that the fastest-braking
+    /// joint decelerates at its acceleration limit.
+    ///
+    /// # Panics
+    /// If `out` does not have `dof` entries.
+    pub fn brake(&mut self, out: &mut [f64]) -> bool {
+        let n = self.cfg.dof();
+        assert_eq!(out.len(), n, "Saturator::brake: out length");
+        let dt = self.dt;
+        match &self.jerk_max {
+            Some(jerk) => {
+                for i in 0..n {
+                    let v = if self.last[i].is_finite() {
+                        self.last[i]
+                    } else {
+                        0.0
+                    };
+                    let a = if self.accel[i].is_finite() {
+                        self.accel[i]
+                    } else {
+                        0.0
+                    };
+                    out[i] = brake_joint(v, a, self.cfg.qdd_max[i], jerk[i], dt);
+                }
+            }
+            None => {
+                // Scaling v by s changes joint i by |v_i|(1 − s) ≤ qdd_i·dt for all i
+                // when s ≥ max_i (1 − qdd_i·dt/|v_i|): the fastest-braking joint sets it.
+                let mut factor: f64 = 0.0;
+                for (i, v) in self.last.iter().enumerate() {
+                    if v.abs() > 0.0 {
+                        factor = factor.max(1.0 - self.cfg.qdd_max[i] * dt / v.abs());
+                    }
+                }
+                for (o, v) in out.iter_mut().zip(&self.last) {
+                    *o = if v.is_finite() { v * factor } else { 0.0 };
+                }
+            }
+        }
+        self.remember(out);
+        out.iter().all(|v| *v == 0.0)
+    }
+
+    /// Continue from `other`'s last command and acceleration (same joints), so that
+    /// this saturator's next command blends from it within the acceleration limits.
+    ///
+    /// # Panics
+    /// If the two have different joint counts.
+    pub fn take_over(&mut self, other: &Saturator) {
+        assert_eq!(
+            other.last.len(),
+            self.last.len(),
+            "Saturator::take_over: dof"
+        );
+        self.last.copy_from_slice(&other.last);
+        self.accel.copy_from_slice(&other.accel);
+    }
+
+    fn remember(&mut self, qdot: &[f64]) {
+        for ((l, a), v) in self.last.iter_mut().zip(&mut self.accel).zip(qdot) {
+            *a = (v - *l) / self.dt;
+            *l = *v;
+        }
     }
 
     /// The limits in use.
@@ -360,7 +479,32 @@ impl Saturator {
                 *v = l + sa * (*v - l);
             }
         }
-        self.last.copy_from_slice(qdot);
+        // Scaling the change as a whole can leave a joint that must brake for its
+        // position limit braking less than it can because another joint's change set
+        // `sa`. Position limits win over direction: such a joint brakes on its own, as
+        // hard as its acceleration limit allows, down to its braking speed.
+        let mut braking_joint = None;
+        for i in 0..n {
+            let v = qdot[i];
+            let dist = if v > 0.0 {
+                c.q_max[i] - q[i]
+            } else if v < 0.0 {
+                q[i] - c.q_min[i]
+            } else {
+                continue;
+            };
+            let vmax = braking_speed(c.qdd_max[i], dist, self.dt);
+            if v.abs() > vmax {
+                let floor = if self.last[i] * v > 0.0 {
+                    self.last[i].abs() - c.qdd_max[i] * self.dt
+                } else {
+                    0.0
+                };
+                qdot[i] = v.signum() * vmax.max(floor);
+                braking_joint.get_or_insert(i);
+            }
+        }
+        self.remember(qdot);
         Ok(SaturationReport {
             velocity_scale: sv,
             velocity_joint: jv,
@@ -368,6 +512,7 @@ impl Saturator {
             position_joint: jp,
             acceleration_scale: sa,
             acceleration_joint: ja,
+            braking_joint,
         })
     }
 
@@ -381,11 +526,70 @@ impl Saturator {
     ///
     /// # Panics
     /// If `qdot` does not have `dof` entries.
+    /// The acceleration is taken as 0.
     pub fn reset(&mut self, qdot: &[f64]) {
         assert_eq!(qdot.len(), self.last.len(), "Saturator::reset: qdot length");
         for (l, v) in self.last.iter_mut().zip(qdot) {
             *l = if v.is_finite() { *v } else { 0.0 };
         }
+        self.accel.fill(0.0);
+    }
+}
+
+/// Franka Panda joint jerk limits (rad/s³) from the public datasheet (DESIGN appendix).
+pub fn franka_panda_jerk_max() -> Vec<f64> {
+    vec![7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]
+}
+
+/// Next velocity of one joint braking from velocity `v` with acceleration `a` under
+/// acceleration limit `amax` and jerk limit `jmax`, at cycle `dt`.
+///
+/// Works in the direction of motion (`w = |v| ≥ 0`, `b` the acceleration along it). The next
+/// acceleration is `−m` with `m` within one jerk step `jd = jmax·dt` of `−b` and `|m| ≤ amax`;
+/// the largest such `m` is taken for which ramping the deceleration back to 0 at full jerk
+/// afterwards still ends at a velocity ≥ 0. That ramp from `m` sheds
+/// `loss(m) = dt·Σ_{i≥1} max(m − i·jd, 0)`, so the profile lands exactly on (0, 0).
+fn brake_joint(v: f64, a: f64, amax: f64, jmax: f64, dt: f64) -> f64 {
+    if v == 0.0 && a == 0.0 {
+        return 0.0;
+    }
+    let s = if v != 0.0 { v.signum() } else { a.signum() };
+    let (w, b) = (s * v, s * a);
+    let jd = jmax * dt;
+    let loss = |m: f64| {
+        if m <= 0.0 {
+            0.0
+        } else {
+            let p = (m / jd).floor();
+            dt * (p * m - jd * p * (p + 1.0) / 2.0)
+        }
+    };
+    let f = |m: f64| w - m * dt - loss(m);
+    let lo = (-b - jd).max(-amax);
+    let hi = (-b + jd).min(amax).max(lo);
+    let m = if f(hi) >= 0.0 {
+        hi
+    } else if f(lo) < 0.0 {
+        lo
+    } else {
+        // f decreases with m: bisect for the largest m with f(m) ≥ 0.
+        let (mut ok, mut bad) = (lo, hi);
+        for _ in 0..60 {
+            let mid = 0.5 * (ok + bad);
+            if f(mid) >= 0.0 {
+                ok = mid;
+            } else {
+                bad = mid;
+            }
+        }
+        ok
+    };
+    let next = w - m * dt;
+    // The exact profile ends on 0; rounding leaves crumbs that would never settle.
+    if next.abs() <= 1e-12 * (1.0 + amax * dt) {
+        0.0
+    } else {
+        s * next
     }
 }
 
@@ -539,6 +743,180 @@ mod tests {
                 Ok(())
             })
             .expect("saturator limits");
+    }
+
+    /// Closed loop over random task outputs and start states: integrating the saturated
+    /// command never leaves the position limits, never exceeds velocity or acceleration
+    /// limits, and the command keeps the direction of the task output (scaled by
+    /// `velocity_scale·position_scale`, then moved from the last command along the
+    /// straight line toward it).
+    #[test]
+    fn closed_loop_random_outputs_stay_in_limits_and_keep_direction() {
+        let cfg = franka_panda_limits();
+        let dt = 1e-3;
+        let n = cfg.dof();
+        let strat = (
+            proptest::collection::vec(0.05..0.95f64, n),
+            proptest::collection::vec(
+                (proptest::collection::vec(-10.0..10.0f64, n), 1usize..200),
+                1..8,
+            ),
+        );
+        runner(96)
+            .run(&strat, |(u, segments)| {
+                let mut q: Vec<f64> = (0..n)
+                    .map(|i| cfg.q_min[i] + u[i] * (cfg.q_max[i] - cfg.q_min[i]))
+                    .collect();
+                let mut sat = Saturator::new(cfg.clone(), dt);
+                let mut braked = 0usize;
+                let mut total = 0usize;
+                for (cmd, cycles) in segments {
+                    for _ in 0..cycles {
+                        total += 1;
+                        let prev = sat.last().to_vec();
+                        let mut qd = cmd.clone();
+                        let rep = sat.apply(&q, &mut qd).expect("finite");
+                        let c = rep.velocity_scale * rep.position_scale;
+                        for i in 0..n {
+                            prop_assert!(qd[i].abs() <= cfg.qd_max[i] * (1.0 + 1e-12));
+                            prop_assert!(
+                                (qd[i] - prev[i]).abs()
+                                    <= cfg.qdd_max[i] * dt * (1.0 + 1e-9) + 1e-15
+                            );
+                            // On the segment from the last command to c·cmd, unless
+                            // a position limit made the joint brake on its own.
+                            let want = prev[i] + rep.acceleration_scale * (c * cmd[i] - prev[i]);
+                            if rep.braking_joint.is_none() {
+                                prop_assert!((qd[i] - want).abs() <= 1e-9, "direction");
+                            } else {
+                                braked += 1;
+                            }
+                        }
+                        for i in 0..n {
+                            q[i] += qd[i] * dt;
+                            prop_assert!(
+                                q[i] <= cfg.q_max[i] + 1e-9 && q[i] >= cfg.q_min[i] - 1e-9,
+                                "joint {i} left its limits: {}",
+                                q[i]
+                            );
+                        }
+                    }
+                }
+                // The override is for emergencies, not the rule.
+                prop_assert!(
+                    braked <= total * n / 2,
+                    "braked {} of {}",
+                    braked,
+                    total * n
+                );
+                Ok(())
+            })
+            .expect("closed-loop limits");
+    }
+
+    /// Jerk-limited safe stop from random states within the limits: every cycle changes
+    /// velocity by ≤ qdd·dt and acceleration by ≤ jerk·dt, no joint reverses, and all
+    /// joints reach and hold zero within the time a jerk-limited stop needs.
+    #[test]
+    fn jerk_limited_brake_stays_in_limits_and_reaches_zero() {
+        let cfg = franka_panda_limits();
+        let jerk = franka_panda_jerk_max();
+        let dt = 1e-3;
+        let n = cfg.dof();
+        let strat = (
+            proptest::collection::vec(-1.0..1.0f64, n),
+            proptest::collection::vec(-1.0..1.0f64, n),
+        );
+        runner(256)
+            .run(&strat, |(v, a)| {
+                let mut sat = Saturator::new(cfg.clone(), dt);
+                sat.set_jerk_limits(Some(jerk.clone())).expect("valid");
+                // Reach (v, a): last = v − a·dt then v, both within the limits.
+                let v: Vec<f64> = (0..n).map(|i| v[i] * cfg.qd_max[i]).collect();
+                let a: Vec<f64> = (0..n).map(|i| a[i] * cfg.qdd_max[i]).collect();
+                let before: Vec<f64> = (0..n).map(|i| v[i] - a[i] * dt).collect();
+                sat.reset(&before);
+                sat.remember(&v);
+                let mut out = vec![0.0; n];
+                let (mut pv, mut pa) = (v.clone(), a.clone());
+                let mut stopped_at = None;
+                for k in 0..2000 {
+                    let done = sat.brake(&mut out);
+                    for i in 0..n {
+                        let acc = (out[i] - pv[i]) / dt;
+                        prop_assert!(
+                            acc.abs() <= cfg.qdd_max[i] * (1.0 + 1e-9),
+                            "cycle {} joint {}: acceleration {}",
+                            k,
+                            i,
+                            acc
+                        );
+                        prop_assert!(
+                            (acc - pa[i]).abs() <= jerk[i] * dt * (1.0 + 1e-6),
+                            "cycle {} joint {}: jerk {}",
+                            k,
+                            i,
+                            (acc - pa[i]) / dt
+                        );
+                        pa[i] = acc;
+                    }
+                    pv.copy_from_slice(&out);
+                    if done && stopped_at.is_none() {
+                        stopped_at = Some(k);
+                    }
+                    if stopped_at.is_some() {
+                        prop_assert!(done && out.iter().all(|x| *x == 0.0), "holds zero");
+                    }
+                }
+                // Upper bound of a jerk-limited stop: ramp to −qdd, cruise, ramp back, plus
+                // the ramp from the initial acceleration (all per joint).
+                let bound = (0..n)
+                    .map(|i| {
+                        let (am, j) = (cfg.qdd_max[i], jerk[i]);
+                        (v[i].abs() / am + 2.0 * am / j + 2.0 * am / j) / dt + 5.0
+                    })
+                    .fold(0.0, f64::max);
+                let k = stopped_at.expect("stops");
+                prop_assert!(
+                    (k as f64) <= bound,
+                    "stopped after {} cycles > {}",
+                    k,
+                    bound
+                );
+                Ok(())
+            })
+            .expect("jerk-limited brake");
+    }
+
+    #[test]
+    fn jerk_limited_brake_does_not_reverse_and_is_slower_than_acceleration_only() {
+        let cfg = franka_panda_limits();
+        let dt = 1e-3;
+        let stop_cycles = |jerk: Option<Vec<f64>>| {
+            let mut sat = Saturator::new(cfg.clone(), dt);
+            sat.set_jerk_limits(jerk).expect("valid");
+            sat.reset(&[1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+            let mut out = [0.0; 7];
+            let mut k = 0;
+            while !sat.brake(&mut out) {
+                assert!(out[0] >= 0.0 && out[1] <= 0.0, "reversed at {k}: {out:?}");
+                k += 1;
+                assert!(k < 10_000);
+            }
+            k
+        };
+        let plain = stop_cycles(None);
+        let jerky = stop_cycles(Some(franka_panda_jerk_max()));
+        // Joint 2 (7.5 rad/s², 3750 rad/s³) sets both: 1/7.5 s = 133.3 ms without jerk
+        // limits, one 2 ms ramp (7.5/3750 s) longer with them, within a cycle of rounding.
+        assert_eq!(plain, 133, "acceleration-only stop");
+        assert!(
+            (jerky as i64 - 135).abs() <= 1,
+            "jerk-limited stop takes {jerky} cycles"
+        );
+        let mut sat = Saturator::new(cfg.clone(), dt);
+        assert!(sat.set_jerk_limits(Some(vec![1.0; 6])).is_err());
+        assert!(sat.set_jerk_limits(Some(vec![-1.0; 7])).is_err());
     }
 
     #[test]

@@ -63,8 +63,8 @@ pub mod limits;
 pub mod pinv;
 
 pub use limits::{
-    JointLimitsConfig, LimitsConfigError, SaturationReport, Saturator, franka_panda_limits,
-    joint_limit_level,
+    JointLimitsConfig, LimitsConfigError, SaturationReport, Saturator, franka_panda_jerk_max,
+    franka_panda_limits, joint_limit_level,
 };
 pub use pinv::{RowSvd, Svo, dec, inc};
 

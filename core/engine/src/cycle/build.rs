@@ -3,7 +3,8 @@
 
 use super::{InputState, Perception, Runtime, Status, TaskReport, TaskSlot};
 use crate::compose::{
-    Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_limits,
+    Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_jerk_max,
+    franka_panda_limits,
 };
 use crate::config::{InputKind, Location, PerceptionSection, PluginRef, Projector, Stack};
 use crate::host::{
@@ -91,6 +92,16 @@ fn acceleration_limits(stack: &Stack, model: &RobotModel) -> Result<Vec<f64>, St
     ))
 }
 
+/// `[robot] jerk_max`, else the Franka table for a Panda, else none (the safe stop is then
+/// limited in acceleration only).
+fn jerk_limits(stack: &Stack, model: &RobotModel) -> Option<Vec<f64>> {
+    if let Some(j) = &stack.robot.jerk_max {
+        return Some(j.clone());
+    }
+    let panda: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
+    (model.joint_names() == panda.as_slice()).then(franka_panda_jerk_max)
+}
+
 pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
     let robot_loc = stack.location(&stack.robot.span);
     let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip)
@@ -128,10 +139,16 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
         margin: stack.limits.joint_limit_margin,
         gain: stack.limits.joint_limit_gain,
     };
-    let saturator = Saturator::try_new(jl, dt).map_err(|e| BuildError::Limits {
+    let mut saturator = Saturator::try_new(jl, dt).map_err(|e| BuildError::Limits {
         loc: robot_loc.clone(),
         message: e.to_string(),
     })?;
+    saturator
+        .set_jerk_limits(jerk_limits(&stack, &model))
+        .map_err(|e| BuildError::Limits {
+            loc: robot_loc.clone(),
+            message: e.to_string(),
+        })?;
 
     let link_index = |name: &str| model.link_index(name);
     let mut inputs = Vec::with_capacity(stack.inputs.len());
@@ -189,6 +206,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
             max_age: section.max_age_ms * 1e-3,
             on_stale: section.on_stale,
             last_sequence: None,
+            last_refused: None,
             last_stamp: f64::NEG_INFINITY,
             stale: false,
             perception,

@@ -15,12 +15,19 @@
 //! acceleration limits; `on_error = "drop_task"` removes only the failing task.
 //! Every fault is counted in [`Faults`] and the last one kept in [`Fault`] form
 //! (no allocation); [`Runtime::describe_fault`] renders it for people.
+//!
+//! The loop reports each [`Tick`] of its pacer through [`Runtime::note_tick`]:
+//! overruns are counted and `limits.max_overruns` consecutive ones stop the
+//! robot. [`Runtime::swap`] replaces the stack at a cycle boundary without a
+//! velocity jump. docs/SAFETY.md lists every fault with its reaction and test.
 
 mod build;
 mod timing;
+mod watchdog;
 
 pub use build::BuildError;
 pub use timing::{CycleStats, Pacer, Tick};
+pub use watchdog::CommandWatchdog;
 
 use crate::compose::{Composer, Level, LevelStats, Saturator, joint_limit_level};
 use crate::config::{InputKind, OnError, OnStale, Stack};
@@ -110,6 +117,11 @@ pub enum Fault {
     BadCommand,
     /// Stop requested by the caller.
     Requested,
+    /// `limits.max_overruns` consecutive cycles started late.
+    Overruns {
+        /// Consecutive overruns when the stop began.
+        consecutive: u32,
+    },
 }
 
 /// Kinds of bad task output.
@@ -130,7 +142,9 @@ pub enum OutputFault {
 pub enum SampleFault {
     /// Sequence number not newer than the last accepted one.
     OutOfOrder,
-    /// Timestamp older than the last accepted one or in the future.
+    /// Timestamp older than the last accepted one, in the future, or already
+    /// older than the input's `max_age_ms` when it arrived (history a late
+    /// subscriber must not act on).
     BadStamp,
     /// Payload does not match the input's kind or calibration.
     Malformed,
@@ -151,6 +165,10 @@ pub struct Faults {
     pub saturated_cycles: u64,
     /// Safe stops begun.
     pub safe_stops: u64,
+    /// Cycles that started more than a period late (see [`Runtime::note_tick`]).
+    pub overruns: u64,
+    /// Stacks taken over by [`Runtime::swap`].
+    pub swaps: u64,
 }
 
 /// Per-task state after the last cycle, for monitoring.
@@ -172,6 +190,37 @@ pub struct TaskReport {
     pub ran: bool,
     /// True when the task was dropped (permanently).
     pub dropped: bool,
+}
+
+/// Why [`Runtime::swap`] refused a new stack (the old one keeps running).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SwapError {
+    /// The running stack is in a latched safe stop.
+    #[error("stack swap refused: the running stack is in a safe stop (reset first)")]
+    Stopped,
+    /// The new stack drives other joints.
+    #[error(
+        "stack swap refused: the new stack's joints are [{found}], the running one's [{expected}]"
+    )]
+    Robot {
+        /// Joints of the running stack.
+        expected: String,
+        /// Joints of the new one.
+        found: String,
+    },
+    /// The caller cannot feed that many inputs.
+    #[error("stack swap refused: the new stack declares more than {0} inputs")]
+    Inputs(usize),
+    /// The new stack runs at another rate.
+    #[error(
+        "stack swap refused: the new stack runs at {found} Hz, the running one at {expected} Hz"
+    )]
+    Rate {
+        /// Rate of the running stack.
+        expected: f64,
+        /// Rate of the new one.
+        found: f64,
+    },
 }
 
 /// Why a cycle call itself was refused (programming errors of the caller).
@@ -205,6 +254,8 @@ struct InputState {
     max_age: f64,
     on_stale: OnStale,
     last_sequence: Option<u64>,
+    /// Last refused out-of-order sequence, so a replay offered every cycle is counted once.
+    last_refused: Option<u64>,
     last_stamp: f64,
     stale: bool,
     perception: Perception,
@@ -447,6 +498,77 @@ impl Runtime {
         self.begin_stop(Fault::Requested);
     }
 
+    /// Report what the pacer found before this cycle (call once per cycle,
+    /// before [`Runtime::step`]). An overrun is counted; `limits.max_overruns`
+    /// consecutive ones begin a safe stop. The cycle that follows still
+    /// computes a fresh command from the measured state: a late cycle never
+    /// re-sends an old one.
+    pub fn note_tick(&mut self, tick: Tick) {
+        if !tick.overrun {
+            return;
+        }
+        self.faults.overruns += 1;
+        let fault = Fault::Overruns {
+            consecutive: tick.consecutive,
+        };
+        if tick.consecutive >= self.stack.limits.max_overruns {
+            self.begin_stop(fault);
+        } else {
+            self.last_fault = Some(fault);
+        }
+    }
+
+    /// [`Runtime::note_tick`] then [`Runtime::step`].
+    pub fn step_paced(
+        &mut self,
+        tick: Tick,
+        time: f64,
+        q: &[f64],
+        samples: &[Option<InputSample<'_>>],
+    ) -> Result<&[f64], CycleError> {
+        self.note_tick(tick);
+        self.step(time, q, samples)
+    }
+
+    /// Take over from `self` with `next` (a stack loaded off the cycle thread)
+    /// at this cycle boundary; returns the old runtime (drop it off the cycle
+    /// thread: that unloads its plugins).
+    ///
+    /// `next` starts from this runtime's last command and acceleration, so its
+    /// first commands blend from the old one within the acceleration limits
+    /// (the saturator bounds every per-cycle change); its inputs get
+    /// `max_age_ms` from now. Fault counters carry over and
+    /// [`Faults::swaps`] counts the swap. Refused (and `self` untouched) when
+    /// the robots differ or `self` is in a safe stop (only
+    /// [`Runtime::reset`] clears one).
+    pub fn swap(&mut self, mut next: Runtime) -> Result<Runtime, SwapError> {
+        if self.status != Status::Running {
+            return Err(SwapError::Stopped);
+        }
+        if next.model.joint_names() != self.model.joint_names() {
+            return Err(SwapError::Robot {
+                expected: self.model.joint_names().join(", "),
+                found: next.model.joint_names().join(", "),
+            });
+        }
+        if (next.dt - self.dt).abs() > 1e-12 * self.dt {
+            return Err(SwapError::Rate {
+                expected: 1.0 / self.dt,
+                found: 1.0 / next.dt,
+            });
+        }
+        next.saturator.take_over(&self.saturator);
+        next.command.copy_from_slice(&self.command);
+        next.start_time = Some(self.time);
+        next.time = self.time;
+        next.cycle = self.cycle;
+        next.faults = self.faults;
+        next.faults.swaps += 1;
+        next.last_fault = self.last_fault;
+        std::mem::swap(self, &mut next);
+        Ok(next)
+    }
+
     /// Clear a latched stop and restart every task from its initial state.
     pub fn reset(&mut self) {
         self.status = Status::Running;
@@ -454,6 +576,9 @@ impl Runtime {
         self.command.fill(0.0);
         self.saturator.reset(&self.command);
         self.start_time = None;
+        for i in &mut self.inputs {
+            i.last_refused = None;
+        }
         for t in &mut self.tasks {
             let _ = t.instance.reset();
         }
@@ -521,14 +646,18 @@ impl Runtime {
         let mut any_stale = false;
         let mut stop = None;
         for (i, (input, sample)) in self.inputs.iter_mut().zip(samples).enumerate() {
+            // A transport offers its latest sample every cycle until a newer
+            // one arrives: act on each sequence once, count each refusal once.
             if let Some(s) = sample
                 && input.last_sequence != Some(s.sequence)
+                && input.last_refused != Some(s.sequence)
             {
                 let refused = if input.last_sequence.is_some_and(|last| s.sequence < last) {
                     Some(SampleFault::OutOfOrder)
                 } else if !s.stamp.is_finite()
                     || s.stamp < input.last_stamp
                     || s.stamp > time + 1e-9
+                    || time - s.stamp > input.max_age
                 {
                     Some(SampleFault::BadStamp)
                 } else {
@@ -544,10 +673,8 @@ impl Runtime {
                         input.last_stamp = s.stamp;
                     }
                     Some(why) => {
-                        // Remember the sequence so a refused sample is counted once.
-                        if why != SampleFault::OutOfOrder {
-                            input.last_sequence = Some(s.sequence);
-                        }
+                        // The input's age stays that of the last accepted sample.
+                        input.last_refused = Some(s.sequence);
                         self.faults.rejected_samples += 1;
                         self.last_fault = Some(Fault::RejectedSample { input: i, why });
                     }
@@ -615,9 +742,13 @@ impl Runtime {
                     }
                     Perception::None => {}
                 }
+                // Only an accepted sample's bytes reach a plugin: a refused one
+                // (replay, bad stamp, stale history) is withheld.
                 let (bytes, sequence) = match samples[u] {
-                    Some(s) => (sample_bytes(&s.data), s.sequence),
-                    None => (&[][..], 0),
+                    Some(s) if input.last_sequence == Some(s.sequence) => {
+                        (sample_bytes(&s.data), s.sequence)
+                    }
+                    _ => (&[][..], input.last_sequence.unwrap_or(0)),
                 };
                 slot.ps_inputs.push(PsInput {
                     name: PsStr::new(&input.name),
@@ -803,27 +934,13 @@ impl Runtime {
         }
     }
 
-    /// Safe-stop command: the last command scaled down as a whole so that no
-    /// joint decelerates faster than its acceleration limit.
+    /// Safe-stop command: [`Saturator::brake`], within the acceleration and
+    /// (when known: `[robot] jerk_max`, the Franka table for a Panda) jerk
+    /// limits, then zero.
     fn decelerate(&mut self) {
-        let cfg = self.saturator.config();
-        let last = self.saturator.last();
-        // Scaling v by s changes joint i by |v_i|(1 − s) ≤ qdd_i·dt for all i
-        // when s ≥ max_i (1 − qdd_i·dt/|v_i|): the fastest-braking joint sets it.
-        let mut factor: f64 = 0.0;
-        for (i, v) in last.iter().enumerate() {
-            let step = cfg.qdd_max[i] * self.dt;
-            if v.abs() > 0.0 {
-                factor = factor.max(1.0 - step / v.abs());
-            }
-        }
-        for (c, v) in self.command.iter_mut().zip(last) {
-            *c = if v.is_finite() { v * factor } else { 0.0 };
-        }
-        if self.command.iter().all(|c| *c == 0.0) && self.status == Status::Stopping {
+        if self.saturator.brake(&mut self.command) && self.status == Status::Stopping {
             self.status = Status::Stopped;
         }
-        self.saturator.reset(&self.command);
     }
 }
 

@@ -153,6 +153,8 @@ pub struct PortStats {
     pub undecodable: u64,
     /// Transport errors.
     pub errors: u64,
+    /// Messages delivered again (same publisher run and sequence): discarded.
+    pub duplicates: u64,
 }
 
 /// One stack input over a real transport: polls the subscriber, decodes in
@@ -207,7 +209,9 @@ impl InputPort {
         match wire::decode(bytes, self.expect) {
             Ok((h, _)) => {
                 if self.last_raw == Some((h.publisher, h.sequence)) {
-                    return; // the same message as last cycle
+                    // poll() said a message arrived: a re-delivery of the current one.
+                    self.stats.duplicates += 1;
+                    return;
                 }
                 self.last_raw = Some((h.publisher, h.sequence));
                 let sequence = self.seq.map(&h);

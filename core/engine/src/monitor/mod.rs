@@ -342,6 +342,9 @@ impl Names {
             Fault::BadState => "joint state not finite or of the wrong length".into(),
             Fault::BadCommand => "composed command not finite".into(),
             Fault::Requested => "stop requested".into(),
+            Fault::Overruns { consecutive } => {
+                format!("{consecutive} consecutive cycle overruns (limits.max_overruns)")
+            }
         }
     }
 }
