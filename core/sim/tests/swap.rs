@@ -99,7 +99,14 @@ fn an_invalid_or_unfit_stack_is_refused_and_the_old_one_keeps_running() {
     );
 
     // A stack for another robot loads but does not fit the running one.
-    let ur5: Runtime = runtime("configs/stacks/ur5_trajectory_posture.toml");
+    let ur5_stack = format!(
+        "plugin_path = [{:?}]\n[robot]\nurdf = {:?}\nbase = \"base_link\"\ntip = \"tool0\"\nqdd_max = [8.0, 8.0, 8.0, 12.0, 12.0, 12.0]\n\n[output]\ntransport = \"sim\"\ntopic = \"cmd\"\n\n[[task]]\nname = \"x\"\nplugin = \"faulty\"\nparams = {{ fault = \"none\" }}\n",
+        common::plugin_dir().display().to_string(),
+        repo("configs/robots/ur5.urdf").display().to_string()
+    );
+    let ur5_path = dir.join("ur5.toml");
+    std::fs::write(&ur5_path, ur5_stack).unwrap();
+    let ur5 = Runtime::new(Stack::load(&ur5_path).unwrap()).unwrap();
     let e = ls.swap_runtime(ur5).err().expect("refused");
     assert!(matches!(e, SwapError::Robot { .. }), "{e}");
     assert!(e.to_string().contains("panda_joint1"), "{e}");
