@@ -64,7 +64,10 @@ impl CommandWatchdog {
     /// `time`: the latest command while fresh, else one braking step from the
     /// previous output.
     pub fn output(&mut self, time: f64, dt: f64) -> &[f64] {
-        let fresh = self.last_rx.is_some_and(|t| time - t <= self.timeout);
+        // 1 ns of slack: clock differences of decimal periods do not round exactly.
+        let fresh = self
+            .last_rx
+            .is_some_and(|t| time - t <= self.timeout + 1e-9);
         if fresh {
             self.expired = false;
             self.output.copy_from_slice(&self.received);
@@ -154,9 +157,10 @@ mod tests {
             }
             prev.copy_from_slice(&out);
         }
-        // Joint 1 sets the pace: 0.5 rad/s at 7.5 rad/s² takes 66.7 ms ⇒ 67 cycles.
+        // Joint 1 sets the pace: 0.5 rad/s at 7.5 rad/s² takes 66.7 ms, so the 67th
+        // braking output (cycles 120, 121, …) is the first zero.
         let z = first_zero.expect("reaches zero");
-        assert_eq!(z, 121 + 66, "stops as fast as the limiting joint allows");
+        assert_eq!(z, 119 + 67, "stops as fast as the limiting joint allows");
         assert_eq!(prev, [0.0; 3], "holds zero");
         assert_eq!(w.timeouts(), 1);
     }
