@@ -254,6 +254,8 @@ impl Snapshot {
                 "rejected_samples": f.rejected_samples,
                 "saturated_cycles": f.saturated_cycles,
                 "safe_stops": f.safe_stops,
+                "overruns": f.overruns,
+                "swaps": f.swaps,
             },
             "monitor": { "dropped": self.dropped },
         })
