@@ -254,7 +254,7 @@ struct InputState {
     max_age: f64,
     on_stale: OnStale,
     last_sequence: Option<u64>,
-    /// Last refused out-of-order sequence, so a replay offered every cycle is counted once.
+    /// Last refused sequence, so a refused sample offered every cycle is counted once.
     last_refused: Option<u64>,
     last_stamp: f64,
     stale: bool,
