@@ -8,8 +8,9 @@
 //!    near `q_min`, 0 elsewhere). With activation 1 no lower task can move the joint outward.
 //! 2. [`Saturator`], applied to the composed `q̇` just before it is sent: it never lets
 //!    velocity, braking distance or acceleration limits be exceeded, scaling whole vectors so
-//!    the direction of motion is kept where possible. A safe stop is `apply(q, 0)` every cycle:
-//!    it decelerates at the acceleration limits.
+//!    the direction of motion is kept where possible (position limits win over direction).
+//!    A safe stop is [`Saturator::brake`] every cycle: it decelerates within the acceleration
+//!    limits and, when set, the jerk limits ([`franka_panda_jerk_max`] for a Panda).
 
 use super::ComposeError;
 use super::pinv::{dec, inc};
