@@ -254,6 +254,8 @@ impl Snapshot {
                 "rejected_samples": f.rejected_samples,
                 "saturated_cycles": f.saturated_cycles,
                 "safe_stops": f.safe_stops,
+                "overruns": f.overruns,
+                "swaps": f.swaps,
             },
             "monitor": { "dropped": self.dropped },
         })
@@ -342,6 +344,9 @@ impl Names {
             Fault::BadState => "joint state not finite or of the wrong length".into(),
             Fault::BadCommand => "composed command not finite".into(),
             Fault::Requested => "stop requested".into(),
+            Fault::Overruns { consecutive } => {
+                format!("{consecutive} consecutive cycle overruns (limits.max_overruns)")
+            }
         }
     }
 }
