@@ -64,7 +64,9 @@ impl MonitorServer {
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("declaring zenoh queryable `{stack_key}`"))?;
-        let health = Arc::new(Mutex::new(json!({"schema": priostack_engine::monitor::SCHEMA, "status": "starting"}).to_string()));
+        let health = Arc::new(Mutex::new(
+            json!({"schema": priostack_engine::monitor::SCHEMA, "status": "starting"}).to_string(),
+        ));
         let health_q = {
             let health = Arc::clone(&health);
             session

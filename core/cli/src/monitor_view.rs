@@ -50,7 +50,8 @@ fn session(args: &MonitorArgs) -> Result<zenoh::Session> {
         match priostack_zenoh::open_session(&config) {
             Ok(s) => return Ok(s),
             Err(e) if Instant::now() >= give_up => {
-                return Err(e).with_context(|| format!("connecting to {}", args.connect.join(", ")));
+                return Err(e)
+                    .with_context(|| format!("connecting to {}", args.connect.join(", ")));
             }
             Err(_) => std::thread::sleep(Duration::from_millis(200)),
         }
@@ -132,7 +133,8 @@ pub fn run(args: &MonitorArgs) -> Result<()> {
                 && let Event::Key(k) = event::read()?
                 && (k.code == KeyCode::Char('q')
                     || k.code == KeyCode::Esc
-                    || (k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL)))
+                    || (k.code == KeyCode::Char('c')
+                        && k.modifiers.contains(KeyModifiers::CONTROL)))
             {
                 return Ok(());
             }
@@ -260,14 +262,30 @@ fn draw(
             ],
         )
         .header(
-            Row::new(vec!["#", "task", "plugin", "activation", "rank", "residual", ""])
-                .style(Style::default().add_modifier(Modifier::BOLD)),
+            Row::new(vec![
+                "#",
+                "task",
+                "plugin",
+                "activation",
+                "rank",
+                "residual",
+                "",
+            ])
+            .style(Style::default().add_modifier(Modifier::BOLD)),
         )
-        .block(Block::default().borders(Borders::ALL).title(" tasks (priority order) ")),
+        .block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" tasks (priority order) "),
+        ),
         areas[1],
     );
     let mut lines: Vec<Line> = Vec::new();
-    for ct in s["contacts"].as_array().map(Vec::as_slice).unwrap_or_default() {
+    for ct in s["contacts"]
+        .as_array()
+        .map(Vec::as_slice)
+        .unwrap_or_default()
+    {
         lines.push(Line::from(format!(
             " contact  {:<12} {:>4} taxels  force {:8.1}",
             ct["link"].as_str().unwrap_or("?"),
@@ -275,7 +293,11 @@ fn draw(
             f(&ct["force"])
         )));
     }
-    for o in s["obstacles"].as_array().map(Vec::as_slice).unwrap_or_default() {
+    for o in s["obstacles"]
+        .as_array()
+        .map(Vec::as_slice)
+        .unwrap_or_default()
+    {
         let d = f(&o["distance"]);
         lines.push(Line::from(format!(
             " obstacle sensor {:<2} d = {d:.3} m {}  ({} points)",
@@ -316,7 +338,11 @@ fn draw(
         )),
     ];
     frame.render_widget(
-        Paragraph::new(fault_lines).block(Block::default().borders(Borders::ALL).title(" faults (q quits) ")),
+        Paragraph::new(fault_lines).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" faults (q quits) "),
+        ),
         areas[3],
     );
 }

@@ -83,7 +83,10 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
     let kinds: Vec<InputKind> = runtime.input_kinds().collect();
     let names: Vec<String> = runtime.input_names().map(str::to_owned).collect();
     if names.len() > MAX_INPUTS {
-        bail!("{path}: {} inputs, at most {MAX_INPUTS} supported", names.len());
+        bail!(
+            "{path}: {} inputs, at most {MAX_INPUTS} supported",
+            names.len()
+        );
     }
     let joints: Vec<usize> = (0..kinds.len())
         .filter(|&i| kinds[i] == InputKind::JointState)
@@ -210,8 +213,7 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
             });
         }
         let done = runtime.task_reports().any(|r| r.flags & PS_FLAG_DONE != 0);
-        if done || runtime.status() == Status::Stopped || started.elapsed().as_secs_f64() >= limit
-        {
+        if done || runtime.status() == Status::Stopped || started.elapsed().as_secs_f64() >= limit {
             break;
         }
     }
@@ -300,7 +302,11 @@ fn report(args: &RunArgs, rt: &Runtime, s: &Summary) -> Result<()> {
         s.stats.max_ns() as f64 / 1000.0,
         s.overruns
     );
-    println!("status: {:?}{}", rt.status(), if done { " (done)" } else { "" });
+    println!(
+        "status: {:?}{}",
+        rt.status(),
+        if done { " (done)" } else { "" }
+    );
     if let Some(f) = rt.stop_reason() {
         println!("stop reason: {}", rt.describe_fault(&f));
     }

@@ -3,13 +3,13 @@
 //! (every period, 1 kHz by default), skin frames (20 Hz) and ToF frames
 //! (15 Hz) on the topics a stack declares, and applies the joint-velocity
 //! commands it receives. Without a fresh command (none yet, or none for
-//! `--command-timeout-ms`) it holds the arm still, as a robot's own
-//! watchdog would.
+//! `--command-timeout-ms`) its [`CommandWatchdog`] brakes the arm to a stop
+//! within the acceleration limits, as a robot's own watchdog would.
 
 use crate::wiring::{self, ZenohArgs};
 use anyhow::{Context, Result, bail};
 use priostack_engine::config::{InputKind, Stack, Transport};
-use priostack_engine::cycle::Pacer;
+use priostack_engine::cycle::{CommandWatchdog, Pacer, acceleration_limits};
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::robot::RobotModel;
 use priostack_engine::wire::{self, AlignedBuf, Message, MsgType, Stamper};
@@ -86,6 +86,8 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
     let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip)
         .with_context(|| format!("robot of {}", args.stack.display()))?;
     let dof = model.dof();
+    let qdd_max = acceleration_limits(&stack, &model)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.stack.display()))?;
     let dt = 1.0 / stack.robot.rate_hz;
     let scene = Scene::load(&args.scene)?;
     let config = SimConfig {
@@ -100,8 +102,11 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
     let find = |kind: InputKind| stack.inputs.values().find(|i| i.kind == kind);
     let state_in = find(InputKind::JointState)
         .with_context(|| format!("{} declares no joint_state input", args.stack.display()))?;
-    let mut state_pub =
-        io.publisher(pick(state_in.transport)?, &state_in.topic, wire::joint_state_len(dof))?;
+    let mut state_pub = io.publisher(
+        pick(state_in.transport)?,
+        &state_in.topic,
+        wire::joint_state_len(dof),
+    )?;
     let mut skin_pub: Option<Box<dyn Publisher>> = match (find(InputKind::Tactile), sim.tactile()) {
         (Some(i), Some(s)) => Some(io.publisher(
             pick(i.transport)?,
@@ -111,9 +116,7 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         _ => None,
     };
     let tof_shape = sim.tof().map(|t| t.distance_mm.len());
-    let tof_sensors = find(InputKind::Tof)
-        .and_then(|i| i.calibration.as_ref())
-        .map(|_| sim.tof_sensor_count());
+    let tof_sensors = (sim.tof_sensor_count() > 0).then(|| sim.tof_sensor_count());
     let mut tof_pub: Option<Box<dyn Publisher>> = match (find(InputKind::Tof), tof_shape) {
         (Some(i), Some(n)) => Some(io.publisher(pick(i.transport)?, &i.topic, wire::tof_len(n))?),
         _ => None,
@@ -135,12 +138,11 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
             .max(wire::tof_len(tof_shape.unwrap_or(0)))
             .max(wire::joint_state_len(dof)),
     );
-    let mut qdot = vec![0.0; dof];
+    let mut watchdog = CommandWatchdog::new(args.command_timeout_ms * 1e-3, qdd_max);
     let (mut last_skin, mut last_tof) = (None, None);
     let mut last_cmd: Option<(u32, u64)> = None;
     let mut last_cmd_at: Option<Instant> = None;
     let mut commands = 0u64;
-    let timeout = Duration::from_secs_f64(args.command_timeout_ms * 1e-3);
     let mut pacer = Pacer::new(stack.robot.rate_hz, Duration::from_micros(100));
     let started = Instant::now();
     println!(
@@ -158,27 +160,22 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
             && let Some(bytes) = cmd_sub.current()
         {
             match wire::decode(bytes, MsgType::JointCommand) {
-                Ok((h, Message::JointCommand { qdot: c, .. })) if c.len() == dof => {
+                Ok((h, Message::JointCommand { qdot: c, .. })) => {
                     if last_cmd != Some((h.publisher, h.sequence)) {
                         last_cmd = Some((h.publisher, h.sequence));
-                        last_cmd_at = Some(Instant::now());
-                        commands += 1;
-                        if c.iter().all(|v| v.is_finite()) {
-                            qdot.copy_from_slice(c);
+                        if watchdog.receive(started.elapsed().as_secs_f64(), c) {
+                            last_cmd_at = Some(Instant::now());
+                            commands += 1;
                         } else {
-                            qdot.fill(0.0);
+                            eprintln!("sim-robot: command refused (wrong length or not finite)");
                         }
                     }
                 }
-                Ok(_) => eprintln!("sim-robot: command of the wrong length ignored"),
+                Ok(_) => unreachable!("decode returns the requested type"),
                 Err(e) => eprintln!("sim-robot: command refused: {e}"),
             }
         }
-        let fresh = last_cmd_at.is_some_and(|t| t.elapsed() <= timeout);
-        if !fresh {
-            qdot.fill(0.0);
-        }
-        sim.step(&qdot);
+        sim.step(watchdog.output(started.elapsed().as_secs_f64(), dt));
         let now = wire::now_ns();
         let n = st_state.joint_state(buf.spare(), now, sim.q(), sim.qdot())?;
         state_pub.publish(&buf.spare()[..n])?;
@@ -215,8 +212,9 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         }
     }
     println!(
-        "sim-robot: {:.1} s simulated, {commands} commands applied, {} overruns",
+        "sim-robot: {:.1} s simulated, {commands} commands applied, {} command timeouts, {} overruns",
         sim.time(),
+        watchdog.timeouts(),
         pacer.overruns()
     );
     Ok(())

@@ -80,11 +80,6 @@ impl Endpoints {
         Ok(self.session.as_ref().expect("just opened"))
     }
 
-    /// Whether a zenoh session is open.
-    pub fn has_session(&self) -> bool {
-        self.session.is_some()
-    }
-
     /// A subscriber for `topic` on `transport`, for messages up to `max_len`.
     pub fn subscriber(
         &mut self,
@@ -101,9 +96,9 @@ impl Endpoints {
                 ZSubscriber::open(self.session()?, topic, max_len)
                     .with_context(|| format!("zenoh subscriber on `{topic}`"))?,
             ),
-            Transport::Sim => bail!(
-                "topic `{topic}` has transport \"sim\", which only `priostack sim` serves"
-            ),
+            Transport::Sim => {
+                bail!("topic `{topic}` has transport \"sim\", which only `priostack sim` serves")
+            }
         })
     }
 
@@ -123,9 +118,9 @@ impl Endpoints {
                 ZPublisher::open(self.session()?, topic, max_len)
                     .with_context(|| format!("zenoh publisher on `{topic}`"))?,
             ),
-            Transport::Sim => bail!(
-                "topic `{topic}` has transport \"sim\", which only `priostack sim` serves"
-            ),
+            Transport::Sim => {
+                bail!("topic `{topic}` has transport \"sim\", which only `priostack sim` serves")
+            }
         })
     }
 }

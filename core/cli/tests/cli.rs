@@ -267,7 +267,13 @@ fn sim_and_experiment_write_their_outputs() {
 
 #[test]
 fn run_paces_the_stack_and_reports_cycle_statistics() {
-    let o = priostack(&["run", "configs/stacks/tact.toml", "--in-process", "--seconds", "0.3"]);
+    let o = priostack(&[
+        "run",
+        "configs/stacks/tact.toml",
+        "--in-process",
+        "--seconds",
+        "0.3",
+    ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     let cycles: u64 = out

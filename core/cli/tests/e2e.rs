@@ -64,7 +64,10 @@ fn stack_variant(dir: &Path, shipped: &str, prefix: &str, transport: &str) -> Pa
             "key_prefix = \"priostack/panda\"",
             &format!("key_prefix = \"{prefix}\""),
         )
-        .replace("transport = \"iceoryx2\"", &format!("transport = \"{transport}\""))
+        .replace(
+            "transport = \"iceoryx2\"",
+            &format!("transport = \"{transport}\""),
+        )
         .replace("\"../", &format!("\"{}/", configs.display()));
     let path = dir.join(shipped);
     std::fs::write(&path, text).unwrap();
@@ -88,7 +91,9 @@ fn start(mut cmd: Command, what: &'static str) -> Running {
     Running {
         pid,
         what,
-        handle: Some(std::thread::spawn(move || child.wait_with_output().unwrap())),
+        handle: Some(std::thread::spawn(move || {
+            child.wait_with_output().unwrap()
+        })),
     }
 }
 
@@ -101,7 +106,11 @@ impl Running {
             if started.elapsed() > limit {
                 kill(self.pid);
                 let o = h.join().unwrap();
-                panic!("{} did not finish within {limit:?}\n{}", self.what, text(&o));
+                panic!(
+                    "{} did not finish within {limit:?}\n{}",
+                    self.what,
+                    text(&o)
+                );
             }
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -145,12 +154,30 @@ fn pick_and_place(transport: &str) {
     // The controller listens; the simulated robot and the clients connect.
     let mut run = priostack();
     run.args(["run", stack.to_str().unwrap(), "--listen", &endpoint])
-        .args(["--json", summary.to_str().unwrap(), "--startup-timeout", "30"]);
+        .args([
+            "--json",
+            summary.to_str().unwrap(),
+            "--startup-timeout",
+            "30",
+        ]);
     let run = start(run, "run");
     let mut robot = priostack();
     robot
-        .args(["sim-robot", "--stack", stack.to_str().unwrap(), "--start", "1"])
-        .args(["--transport", transport, "--exit-after-idle", "3", "--seconds", "400"]);
+        .args([
+            "sim-robot",
+            "--stack",
+            stack.to_str().unwrap(),
+            "--start",
+            "1",
+        ])
+        .args([
+            "--transport",
+            transport,
+            "--exit-after-idle",
+            "3",
+            "--seconds",
+            "400",
+        ]);
     if transport == "zenoh" {
         robot.args(["--connect", &endpoint]);
     }
@@ -159,7 +186,14 @@ fn pick_and_place(transport: &str) {
     let mut client = Command::new(&py);
     client
         .arg(repo().join("examples/monitor_python/monitor.py"))
-        .args(["--connect", &endpoint, "--prefix", &prefix, "--timeout", "20"])
+        .args([
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+            "--timeout",
+            "20",
+        ])
         .args(["--summary", client_summary.to_str().unwrap()]);
     let client = start(client, "monitor.py");
 
@@ -171,13 +205,21 @@ fn pick_and_place(transport: &str) {
 
     let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     println!("run summary: {s}");
-    assert_eq!(s["done"], true, "the pick-and-place completed\n{}", text(&run));
+    assert_eq!(
+        s["done"],
+        true,
+        "the pick-and-place completed\n{}",
+        text(&run)
+    );
     assert_eq!(s["status"], "Running", "no safe stop\n{}", text(&run));
     assert_eq!(s["faults"]["task_errors"], 0);
     assert_eq!(s["faults"]["bad_outputs"], 0);
     // S→A→B→C→S takes about 195 s at the paper's peak speed (Table I).
     let t = s["time_s"].as_f64().unwrap();
-    assert!((150.0..260.0).contains(&t), "run took {t} s of controller time");
+    assert!(
+        (150.0..260.0).contains(&t),
+        "run took {t} s of controller time"
+    );
 
     // The Python client decoded the stack query and the state stream.
     let c: Value = serde_json::from_str(&std::fs::read_to_string(&client_summary).unwrap())
@@ -236,14 +278,28 @@ fn driver_frames_become_contacts_in_monitoring() {
     let mut driver = Command::new(&py);
     driver
         .arg(repo().join("examples/sensor_driver_python/driver.py"))
-        .args(["--topic", &skin_topic, "--taxels", "1196", "--seconds", "14"])
+        .args([
+            "--topic",
+            &skin_topic,
+            "--taxels",
+            "1196",
+            "--seconds",
+            "14",
+        ])
         .args(["--press-after", "4", "--first", "0", "--count", "12"]);
     let driver = start(driver, "driver.py");
     std::thread::sleep(Duration::from_millis(1500));
     let mut robot = priostack();
     robot
         .args(["sim-robot", "--stack", robot_stack.to_str().unwrap()])
-        .args(["--transport", "iceoryx2", "--exit-after-idle", "2", "--seconds", "60"]);
+        .args([
+            "--transport",
+            "iceoryx2",
+            "--exit-after-idle",
+            "2",
+            "--seconds",
+            "60",
+        ]);
     let robot = start(robot, "sim-robot");
     let mut run = priostack();
     run.args(["run", run_stack.to_str().unwrap(), "--listen", &endpoint])
@@ -251,7 +307,14 @@ fn driver_frames_become_contacts_in_monitoring() {
     let run = start(run, "run");
     let mut monitor = priostack();
     monitor
-        .args(["monitor", "--json", "--connect", &endpoint, "--prefix", &prefix])
+        .args([
+            "monitor",
+            "--json",
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+        ])
         .args(["--count", "350", "--timeout", "20"]);
     let monitor = start(monitor, "monitor");
 
@@ -261,13 +324,22 @@ fn driver_frames_become_contacts_in_monitoring() {
     let driver = driver.finish(Duration::from_secs(60));
     assert!(run.status.success(), "run failed\n{}", text(&run));
     assert!(driver.status.success(), "driver failed\n{}", text(&driver));
-    assert!(monitor.status.success(), "monitor failed\n{}", text(&monitor));
+    assert!(
+        monitor.status.success(),
+        "monitor failed\n{}",
+        text(&monitor)
+    );
     let lines: Vec<Value> = String::from_utf8_lossy(&monitor.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
         .collect();
     // First the stack query's answer, then state messages.
-    assert_eq!(lines[0]["stack"]["tasks"][0]["name"], "contact", "{}", text(&monitor));
+    assert_eq!(
+        lines[0]["stack"]["tasks"][0]["name"],
+        "contact",
+        "{}",
+        text(&monitor)
+    );
     let states = &lines[1..];
     assert!(states.len() >= 300, "{} states", states.len());
     let touched: Vec<&Value> = states

@@ -122,6 +122,9 @@ impl Iox2Node {
             name: name.to_owned(),
             message,
         };
+        // iceoryx2 logs at info by default ("no config file loaded"): keep
+        // only warnings and errors unless IOX2_LOG_LEVEL says otherwise.
+        set_log_level_from_env_or(LogLevel::Error);
         let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
         let node = NodeBuilder::new()
             .name(&node_name)

@@ -69,8 +69,9 @@ pub enum BuildError {
     },
 }
 
-/// Acceleration limits: the stack's, else the Franka table for a Panda.
-fn acceleration_limits(stack: &Stack, model: &RobotModel) -> Result<Vec<f64>, String> {
+/// The joint acceleration limits of `stack`'s robot: `[robot] qdd_max`, else the
+/// Franka table for a Panda; an error text for other robots without them.
+pub fn acceleration_limits(stack: &Stack, model: &RobotModel) -> Result<Vec<f64>, String> {
     if let Some(q) = &stack.robot.qdd_max {
         if q.len() != model.dof() {
             return Err(format!(

@@ -26,7 +26,7 @@ mod stages;
 mod timing;
 mod watchdog;
 
-pub use build::BuildError;
+pub use build::{BuildError, acceleration_limits};
 pub use stages::{Stage, StageTimes};
 pub use timing::{CycleStats, Pacer, Tick};
 pub use watchdog::CommandWatchdog;

@@ -448,7 +448,7 @@ pub fn decode(bytes: &[u8], expected: MsgType) -> Result<(Header, Message<'_>), 
     if found != expected {
         return Err(DecodeError::WrongType { expected, found });
     }
-    if (bytes.as_ptr() as usize) % ALIGN != 0 {
+    if !(bytes.as_ptr() as usize).is_multiple_of(ALIGN) {
         return Err(DecodeError::Misaligned {
             addr: bytes.as_ptr() as usize,
         });
