@@ -262,12 +262,12 @@ fn driver_frames_become_contacts_in_monitoring() {
     // The simulated robot serves joint state and ToF (and its own skin, on a
     // topic nobody reads); the controller reads the skin from the driver.
     let robot_stack = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
-    let text = std::fs::read_to_string(&robot_stack).unwrap();
+    let robot_text = std::fs::read_to_string(&robot_stack).unwrap();
     let skin_topic = format!("{prefix}/driver/skin");
     let run_stack = dir.join("driver_stack.toml");
     std::fs::write(
         &run_stack,
-        text.replace(
+        robot_text.replace(
             &format!("topic = \"{prefix}/panda/skin\""),
             &format!("topic = \"{skin_topic}\""),
         ),
