@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 mod check;
 mod experiment;
 mod plot;
+mod replay;
 mod robot;
 mod run;
 mod sim;
@@ -29,6 +30,8 @@ enum Command {
     Run(run::RunArgs),
     /// Run a stack in lockstep with the built-in simulator and draw Fig. 6.
     Sim(sim::SimArgs),
+    /// Re-run a stack on a recording (`sim --record`) and compare every command bit for bit.
+    Replay(replay::ReplayArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
     Experiment(experiment::ExperimentArgs),
 }
@@ -52,5 +55,6 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Run(args) => run::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Replay(args) => replay::run(args),
     }
 }

@@ -35,9 +35,13 @@ pub struct SimArgs {
     /// Output folder for the figure (PNG, SVG) and the CSV series.
     #[arg(long, default_value = "out/sim")]
     pub out: PathBuf,
-    /// Give up after this much simulated time, s.
+    /// Give up after this much simulated time, s (bounds short recorded runs).
     #[arg(long, default_value_t = 400.0)]
     pub timeout: f64,
+    /// Record every cycle (inputs, commands, monitoring) to this MCAP file,
+    /// for `priostack replay` or Foxglove.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// The d̄ of the stack's first ToF input, for the figure's threshold line.
@@ -61,7 +65,18 @@ pub fn run(args: &SimArgs) -> Result<()> {
         record_every: 10,
         joint_damping: t.joint_damping,
     };
-    let result = experiment::run(&spec, |_| {})?;
+    let result = match &args.record {
+        None => experiment::run(&spec, |_| {})?,
+        Some(path) => {
+            let mut rec = crate::replay::SimRecording::new(path);
+            let result = experiment::run_observed(&spec, |_| {}, |rt, time, q, samples| {
+                rec.observe(rt, time, q, samples)
+            })?;
+            let cycles = rec.finish()?;
+            println!("recorded:   {cycles} cycles to {}", path.display());
+            result
+        }
+    };
     println!("stack:      {}", result.stack_name);
     println!("start:      {}  seed: {}", t.start, t.seed);
     println!("t:          {:.2} s", result.t);

@@ -16,7 +16,7 @@
 use crate::lockstep::{Lockstep, LockstepError};
 use crate::{Scene, SceneError, SimConfig};
 use priostack_engine::config::{ConfigError, InputKind, Stack};
-use priostack_engine::cycle::{BuildError, Runtime, Status};
+use priostack_engine::cycle::{BuildError, InputSample, Runtime, Status};
 use std::path::{Path, PathBuf};
 
 /// One run to make.
@@ -121,7 +121,17 @@ fn task_by_plugin(runtime: &Runtime, plugin: &str) -> Option<usize> {
 
 /// Make one run. `progress` is called about every simulated second with the
 /// simulated time.
-pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
+pub fn run(spec: &RunSpec, progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
+    run_observed(spec, progress, |_, _, _, _| {})
+}
+
+/// [`run`], calling `observe` after every control cycle as
+/// [`Lockstep::control_with`] does (for recording).
+pub fn run_observed(
+    spec: &RunSpec,
+    mut progress: impl FnMut(f64),
+    mut observe: impl FnMut(&Runtime, f64, &[f64], &[Option<InputSample<'_>>]),
+) -> Result<RunResult, RunError> {
     let stack = Stack::load(&spec.stack)?;
     let stack_name = stem(&spec.stack);
     let runtime = Runtime::new(stack)?;
@@ -153,7 +163,8 @@ pub fn run(spec: &RunSpec, mut progress: impl FnMut(f64)) -> Result<RunResult, R
     let mut next_progress = 1.0;
     let mut outcome: Option<(f64, bool, Option<String>)> = None;
     while outcome.is_none() {
-        let info = ls.step()?;
+        let info = ls.control_with(&mut observe)?;
+        ls.actuate();
         cycles += 1;
         let rt = &ls.runtime;
         let cmd = rt.command();

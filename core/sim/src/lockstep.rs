@@ -139,6 +139,16 @@ impl Lockstep {
     /// The controller's half of a period: sample the simulator's sensors and
     /// run one runtime cycle at the simulator's time.
     pub fn control(&mut self) -> Result<StepInfo, LockstepError> {
+        self.control_with(|_, _, _, _| {})
+    }
+
+    /// [`Lockstep::control`], calling `observe(runtime, time, q, samples)`
+    /// right after the runtime's cycle with exactly what the cycle was given
+    /// (for recording).
+    pub fn control_with(
+        &mut self,
+        mut observe: impl FnMut(&Runtime, f64, &[f64], &[Option<InputSample<'_>>]),
+    ) -> Result<StepInfo, LockstepError> {
         let time = self.sim.time();
         let state_seq = self.stamper.next_sequence();
         if self.sources.contains(&InputKind::JointState) {
@@ -175,6 +185,7 @@ impl Lockstep {
         }
         let n = self.sources.len();
         self.runtime.step(time, self.sim.q(), &samples[..n])?;
+        observe(&self.runtime, time, self.sim.q(), &samples[..n]);
         let (mut done, mut milestone) = (false, false);
         for r in self.runtime.task_reports() {
             done |= r.flags & PS_FLAG_DONE != 0;

@@ -1,0 +1,52 @@
+//! Recording a controller's cycles to MCAP and replaying them bit-exactly.
+//!
+//! A recording holds everything a [`Runtime`](priostack_engine::cycle::Runtime)
+//! was given (time, joint positions, every input sample) and what it answered
+//! (the command), so [`replay`] can run the same stack, or a changed one, on the
+//! same inputs and say whether every command is bit-for-bit the same.
+//!
+//! # File format (`priostack.record/1`)
+//!
+//! An MCAP file (profile `priostack`, zstd chunks). Every channel has
+//! `message_encoding = "json"` and a schema with `encoding = "jsonschema"`
+//! (draft 2020-12), so Foxglove and the Python `mcap` reader open it as is.
+//! Log and publish times are the runtime's time in ns (negative times clamp to 0).
+//!
+//! | topic | schema | messages |
+//! |---|---|---|
+//! | `/priostack/stack` | `priostack.stack` | one, first: [`stack_json`](priostack_engine::monitor::stack_json) plus `record` (format, absolute stack directory, inputs) |
+//! | `/priostack/input/<name>` | `priostack.input_sample` | one per **new** sample (its sequence differs from the last one recorded), written before the cycle that first saw it |
+//! | `/priostack/cycle` | `priostack.cycle` | one per cycle: `{cycle, time, q, command, status}` |
+//! | `/priostack/monitor` | `priostack.monitor` | optional monitoring states ([`SCHEMA`](priostack_engine::monitor::SCHEMA)) |
+//!
+//! Input samples are `{cycle, input, sequence, stamp, kind, ...}` with, by `kind`:
+//! `tactile` → `raw: [u16]`; `tof` → `distance_mm: [u16], status: [u8]`;
+//! `bytes` → `bytes: [u8]` (an array of numbers, not base64: readable in
+//! Foxglove, and zstd takes most of the size back).
+//!
+//! Every `f64` is written by `serde_json` in its shortest round-trip form and
+//! read back with `float_roundtrip`, so values (including `-0.0` and
+//! subnormals) come back with the same bits. JSON has no NaN or infinity: a
+//! non-finite value is written as the string `"NaN"`, `"inf"` or `"-inf"`
+//! (the sign and payload of a NaN are not kept).
+
+mod format;
+mod replay;
+mod write;
+
+pub use format::{OwnedData, OwnedSample};
+pub use replay::{
+    Cycles, Mismatch, Replay, ReplayCycle, ReplayError, ReplayReport, RecordedCycle, replay,
+};
+pub use write::{CycleRecord, RecordError, Recorder};
+
+/// Format name, in the stack message's `record.format`.
+pub const FORMAT: &str = "priostack.record/1";
+/// Topic of the stack message.
+pub const TOPIC_STACK: &str = "/priostack/stack";
+/// Topic of the per-cycle messages.
+pub const TOPIC_CYCLE: &str = "/priostack/cycle";
+/// Topic of the monitoring states.
+pub const TOPIC_MONITOR: &str = "/priostack/monitor";
+/// Prefix of the input topics (`/priostack/input/<name>`).
+pub const TOPIC_INPUT_PREFIX: &str = "/priostack/input/";

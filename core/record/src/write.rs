@@ -1,0 +1,323 @@
+//! Writing a recording: [`Recorder`] for in-thread use, [`CycleRecord`] to
+//! hand a cycle to a recording thread.
+
+use crate::format::{
+    CycleMsg, F64, F64s, InputMsg, OwnedSample, cycle_schema, input_schema, monitor_schema,
+    stack_schema, status_str,
+};
+use crate::{FORMAT, TOPIC_CYCLE, TOPIC_INPUT_PREFIX, TOPIC_MONITOR, TOPIC_STACK};
+use priostack_engine::cycle::{InputSample, Runtime, Status};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Creating or writing a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created.
+    #[error("{path}: cannot create recording: {source}")]
+    Create {
+        /// The recording.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed (usually an I/O error).
+    #[error("{path}: writing MCAP: {source}")]
+    Mcap {
+        /// The recording.
+        path: PathBuf,
+        /// Why.
+        source: mcap::McapError,
+    },
+    /// `samples` does not have one entry per input of the recorded stack.
+    #[error("{path}: cycle {cycle} got {got} samples but the stack declares {expected} inputs")]
+    SampleCount {
+        /// The recording.
+        path: PathBuf,
+        /// 1-based cycle being recorded.
+        cycle: u64,
+        /// Inputs declared.
+        expected: usize,
+        /// Samples given.
+        got: usize,
+    },
+}
+
+/// One cycle, owned, so the cycle thread can hand it to a recording thread
+/// (through a bounded queue) and [`Recorder::write`] it there.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CycleRecord {
+    /// Cycle time, s.
+    pub time: f64,
+    /// Joint positions given to the cycle.
+    pub q: Vec<f64>,
+    /// The command it returned.
+    pub command: Vec<f64>,
+    /// Runtime status after the cycle.
+    pub status: Status,
+    /// Per input: the sample when it is new this cycle, else `None`.
+    pub new_samples: Vec<Option<OwnedSample>>,
+}
+
+impl CycleRecord {
+    /// Copy one cycle. Only samples whose sequence differs from
+    /// `last_sequences` (one slot per input, `None` before the first sample,
+    /// updated here) are copied. Allocates the copies: on a real-time thread,
+    /// use it only where the design allows (or move the borrowed data out
+    /// through a pool).
+    pub fn capture(
+        time: f64,
+        q: &[f64],
+        samples: &[Option<InputSample<'_>>],
+        command: &[f64],
+        status: Status,
+        last_sequences: &mut [Option<u64>],
+    ) -> CycleRecord {
+        let new_samples = samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let s = s.as_ref()?;
+                let last = last_sequences.get_mut(i)?;
+                if *last == Some(s.sequence) {
+                    return None;
+                }
+                *last = Some(s.sequence);
+                Some(OwnedSample::from_sample(s))
+            })
+            .collect();
+        CycleRecord {
+            time,
+            q: q.to_vec(),
+            command: command.to_vec(),
+            status,
+            new_samples,
+        }
+    }
+}
+
+/// Writes one MCAP recording of a runtime's cycles.
+pub struct Recorder {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    cycle_channel: u16,
+    monitor_channel: u16,
+    input_channels: Vec<u16>,
+    input_names: Vec<String>,
+    last_sequences: Vec<Option<u64>>,
+    sequences: BTreeMap<u16, u32>,
+    cycles: u64,
+    buf: Vec<u8>,
+}
+
+fn log_time(t: f64) -> u64 {
+    // Saturating float → int cast; NaN becomes 0.
+    (t * 1e9).round().max(0.0) as u64
+}
+
+impl Recorder {
+    /// Create `path` and write the stack of `rt` (its text included).
+    pub fn create(path: &Path, rt: &Runtime) -> Result<Recorder, RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Create {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mcap_err = |source| RecordError::Mcap {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut writer = mcap::WriteOptions::new()
+            .profile("priostack")
+            .library(format!("priostack-record {}", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let mut schema = |name: &str, v: Value| {
+            writer.add_schema(name, "jsonschema", v.to_string().as_bytes())
+        };
+        let stack_s = schema("priostack.stack", stack_schema()).map_err(mcap_err)?;
+        let cycle_s = schema("priostack.cycle", cycle_schema()).map_err(mcap_err)?;
+        let input_s = schema("priostack.input_sample", input_schema()).map_err(mcap_err)?;
+        let monitor_s = schema("priostack.monitor", monitor_schema()).map_err(mcap_err)?;
+        let meta = BTreeMap::new();
+        let stack_c = writer
+            .add_channel(stack_s, TOPIC_STACK, "json", &meta)
+            .map_err(mcap_err)?;
+        let cycle_channel = writer
+            .add_channel(cycle_s, TOPIC_CYCLE, "json", &meta)
+            .map_err(mcap_err)?;
+        let monitor_channel = writer
+            .add_channel(monitor_s, TOPIC_MONITOR, "json", &meta)
+            .map_err(mcap_err)?;
+        let input_names: Vec<String> = rt.input_names().map(str::to_owned).collect();
+        let mut input_channels = Vec::with_capacity(input_names.len());
+        let mut inputs = Vec::with_capacity(input_names.len());
+        for (name, kind) in input_names.iter().zip(rt.input_kinds()) {
+            let topic = format!("{TOPIC_INPUT_PREFIX}{name}");
+            let mut meta = BTreeMap::new();
+            meta.insert("kind".to_owned(), kind.as_str().to_owned());
+            input_channels.push(
+                writer
+                    .add_channel(input_s, &topic, "json", &meta)
+                    .map_err(mcap_err)?,
+            );
+            inputs.push(json!({"name": name, "kind": kind.as_str(), "topic": topic}));
+        }
+        let mut stack = priostack_engine::monitor::stack_json(rt);
+        stack["record"] = json!({
+            "format": FORMAT,
+            "dir": rt.stack().dir.display().to_string(),
+            "inputs": inputs,
+        });
+        let mut rec = Recorder {
+            path: path.to_path_buf(),
+            writer,
+            cycle_channel,
+            monitor_channel,
+            input_channels,
+            last_sequences: vec![None; input_names.len()],
+            input_names,
+            sequences: BTreeMap::new(),
+            cycles: 0,
+            buf: Vec::with_capacity(4096),
+        };
+        rec.buf = stack.to_string().into_bytes();
+        rec.put(stack_c, log_time(rt.time()))?;
+        Ok(rec)
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Cycles recorded so far.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    fn mcap_err(&self, source: mcap::McapError) -> RecordError {
+        RecordError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Write `self.buf` as one message on `channel`.
+    fn put(&mut self, channel: u16, time: u64) -> Result<(), RecordError> {
+        let seq = self.sequences.entry(channel).or_insert(0);
+        *seq = seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time: time,
+            publish_time: time,
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|e| self.mcap_err(e))
+    }
+
+    fn put_json(
+        &mut self,
+        channel: u16,
+        time: u64,
+        body: &impl serde::Serialize,
+    ) -> Result<(), RecordError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, body).expect("JSON of in-memory values");
+        self.put(channel, time)
+    }
+
+    fn put_cycle(
+        &mut self,
+        time: f64,
+        q: &[f64],
+        command: &[f64],
+        status: Status,
+    ) -> Result<(), RecordError> {
+        let msg = CycleMsg {
+            cycle: self.cycles,
+            time: F64(time),
+            q: F64s(q),
+            command: F64s(command),
+            status: status_str(status),
+        };
+        self.put_json(self.cycle_channel, log_time(time), &msg)
+    }
+
+    /// Record one cycle: the samples that are new (by sequence) on their
+    /// input channels, then the cycle itself.
+    pub fn record_cycle(
+        &mut self,
+        time: f64,
+        q: &[f64],
+        samples: &[Option<InputSample<'_>>],
+        command: &[f64],
+        status: Status,
+    ) -> Result<(), RecordError> {
+        self.check_count(samples.len())?;
+        self.cycles += 1;
+        let t = log_time(time);
+        for i in 0..samples.len() {
+            let Some(s) = &samples[i] else { continue };
+            if self.last_sequences[i] == Some(s.sequence) {
+                continue;
+            }
+            self.last_sequences[i] = Some(s.sequence);
+            let name = std::mem::take(&mut self.input_names[i]);
+            let r = self.put_json(self.input_channels[i], t, &InputMsg::new(self.cycles, &name, s));
+            self.input_names[i] = name;
+            r?;
+        }
+        self.put_cycle(time, q, command, status)
+    }
+
+    /// Record a cycle captured with [`CycleRecord::capture`].
+    pub fn write(&mut self, rec: &CycleRecord) -> Result<(), RecordError> {
+        self.check_count(rec.new_samples.len())?;
+        self.cycles += 1;
+        let t = log_time(rec.time);
+        for i in 0..rec.new_samples.len() {
+            let Some(s) = &rec.new_samples[i] else {
+                continue;
+            };
+            self.last_sequences[i] = Some(s.sequence);
+            let name = std::mem::take(&mut self.input_names[i]);
+            let r = self.put_json(
+                self.input_channels[i],
+                t,
+                &InputMsg::new(self.cycles, &name, &s.as_sample()),
+            );
+            self.input_names[i] = name;
+            r?;
+        }
+        self.put_cycle(rec.time, &rec.q, &rec.command, rec.status)
+    }
+
+    fn check_count(&self, got: usize) -> Result<(), RecordError> {
+        if got == self.input_names.len() {
+            return Ok(());
+        }
+        Err(RecordError::SampleCount {
+            path: self.path.clone(),
+            cycle: self.cycles + 1,
+            expected: self.input_names.len(),
+            got,
+        })
+    }
+
+    /// Record one monitoring state (for example [`Snapshot::to_json`](priostack_engine::monitor::Snapshot::to_json)).
+    pub fn record_monitor(&mut self, time: f64, state: &Value) -> Result<(), RecordError> {
+        self.put_json(self.monitor_channel, log_time(time), state)
+    }
+
+    /// Write the summary and close the file.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.writer.finish().map_err(|e| self.mcap_err(e))?;
+        Ok(())
+    }
+}
