@@ -28,7 +28,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         }
         Some(m) => {
             println!(
-                "commands differ from cycle {} (t = {} s): joint {} recorded {:e}, replayed {:e}",
+                "commands differ from cycle {} (t = {} s): joint {} recorded {}, replayed {}",
                 m.cycle, m.time, m.joint, m.recorded, m.replayed
             );
             std::process::exit(1);

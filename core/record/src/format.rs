@@ -336,9 +336,11 @@ pub(crate) fn monitor_schema() -> Value {
         "type": "object",
         "properties": {
             "schema": {"type": "string"},
-            "time": {"type": "number"},
+            "time": {"type": ["number", "null"]},
             "cycle": {"type": "integer"},
-            "status": {"type": "string"}
+            "status": {"type": "string"},
+            "contacts": {"type": "array", "items": {"type": "object"}},
+            "obstacles": {"type": "array", "items": {"type": "object"}}
         }
     })
 }
