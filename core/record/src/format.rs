@@ -344,3 +344,100 @@ pub(crate) fn monitor_schema() -> Value {
         }
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn round_trip(values: &[f64]) -> Vec<f64> {
+        let text = serde_json::to_string(&F64s(values)).unwrap();
+        let v: Value = serde_json::from_str(&text).unwrap();
+        f64s_from(&v).unwrap()
+    }
+
+    #[test]
+    fn every_f64_comes_back_with_the_same_bits() {
+        let special = [
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            f64::from_bits(1), // smallest subnormal
+            -f64::from_bits(1),
+            f64::from_bits(0x000f_ffff_ffff_ffff), // largest subnormal
+            f64::MAX,
+            f64::MIN,
+            f64::EPSILON,
+            1.0 + f64::EPSILON,
+            0.1,
+            1.0 / 3.0,
+            123456789.0,
+            9007199254740993.0, // 2^53 + 1 rounds to 2^53
+            1e308,
+            5e-324,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let back = round_trip(&special);
+        for (a, b) in special.iter().zip(&back) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{a:e} came back as {b:e}");
+        }
+        // Arbitrary bit patterns (NaNs excluded: they come back as the canonical NaN).
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+        let random: Vec<f64> = (0..20_000)
+            .map(|_| f64::from_bits(rng.random::<u64>()))
+            .filter(|v| !v.is_nan())
+            .collect();
+        let back = round_trip(&random);
+        for (a, b) in random.iter().zip(&back) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{a:e} came back as {b:e}");
+        }
+        // Uniform values in a robot's range exercise the common digit counts.
+        let joints: Vec<f64> = (0..20_000).map(|_| rng.random_range(-3.0..3.0)).collect();
+        assert_eq!(
+            round_trip(&joints).iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            joints.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn non_finite_values_are_strings() {
+        let text = serde_json::to_string(&F64s(&[f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0]))
+            .unwrap();
+        assert_eq!(text, r#"["NaN","inf","-inf",-0.0]"#);
+        assert!(round_trip(&[f64::NAN])[0].is_nan());
+        assert_eq!(f64_from(&json!("nan")), None);
+        assert_eq!(f64_from(&json!(null)), None);
+    }
+
+    #[test]
+    fn input_messages_decode_to_the_sample_written() {
+        let raw = [0u16, 1, 65535, 300];
+        let dist = [10u16, 4000];
+        let status = [0u8, 255];
+        let bytes = [7u8, 0, 255];
+        for data in [
+            SampleData::Tactile(&raw),
+            SampleData::Tof {
+                distance_mm: &dist,
+                status: &status,
+            },
+            SampleData::Bytes(&bytes),
+        ] {
+            let s = InputSample {
+                sequence: u64::MAX,
+                stamp: -0.0,
+                data,
+            };
+            let text = serde_json::to_string(&InputMsg::new(9, "x", &s)).unwrap();
+            let (cycle, back) = input_from(&serde_json::from_str(&text).unwrap()).unwrap();
+            assert_eq!(cycle, 9);
+            assert_eq!(back, OwnedSample::from_sample(&s), "{text}");
+            assert_eq!(back.stamp.to_bits(), (-0.0f64).to_bits());
+        }
+        // A taxel value out of u16 range is refused, not truncated.
+        let bad = json!({"cycle": 1, "sequence": 1, "stamp": 0.0, "kind": "tactile", "raw": [65536]});
+        assert!(input_from(&bad).is_err());
+    }
+}
