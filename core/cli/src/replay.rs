@@ -105,7 +105,10 @@ impl SimRecording {
             return Err(e.into());
         }
         let Some((rec, ..)) = self.state else {
-            anyhow::bail!("{}: no cycle was run, nothing recorded", self.path.display());
+            anyhow::bail!(
+                "{}: no cycle was run, nothing recorded",
+                self.path.display()
+            );
         };
         let cycles = rec.cycles();
         rec.finish()?;

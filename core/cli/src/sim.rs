@@ -69,9 +69,11 @@ pub fn run(args: &SimArgs) -> Result<()> {
         None => experiment::run(&spec, |_| {})?,
         Some(path) => {
             let mut rec = crate::replay::SimRecording::new(path);
-            let result = experiment::run_observed(&spec, |_| {}, |rt, time, q, samples| {
-                rec.observe(rt, time, q, samples)
-            })?;
+            let result = experiment::run_observed(
+                &spec,
+                |_| {},
+                |rt, time, q, samples| rec.observe(rt, time, q, samples),
+            )?;
             let cycles = rec.finish()?;
             println!("recorded:   {cycles} cycles to {}", path.display());
             result

@@ -70,7 +70,11 @@ fn messages(file: &Path) -> BTreeMap<String, Vec<Value>> {
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         assert_eq!(m.channel.message_encoding, "json", "{}", m.channel.topic);
-        let schema = m.channel.schema.as_ref().expect("every channel has a schema");
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
         assert_eq!(schema.encoding, "jsonschema", "{}", m.channel.topic);
         let s: Value = serde_json::from_slice(&schema.data).expect("schema is JSON");
         assert_eq!(s["type"], "object", "{}", schema.name);
@@ -91,7 +95,9 @@ fn messages(file: &Path) -> BTreeMap<String, Vec<Value>> {
 
 fn summary_counts(file: &Path) -> BTreeMap<String, u64> {
     let bytes = std::fs::read(file).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("summary section");
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("summary section");
     let stats = summary.stats.expect("statistics");
     stats
         .channel_message_counts
@@ -128,7 +134,10 @@ fn proxy_tact_recording_is_valid_mcap_and_replays_bit_exactly() {
     let tof = &msgs["/priostack/input/tof"];
     assert!((70..=80).contains(&tof.len()), "{} ToF frames", tof.len());
     assert_eq!(counts["/priostack/input/tof"], tof.len() as u64);
-    let seqs: Vec<u64> = tof.iter().map(|m| m["sequence"].as_u64().unwrap()).collect();
+    let seqs: Vec<u64> = tof
+        .iter()
+        .map(|m| m["sequence"].as_u64().unwrap())
+        .collect();
     assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
     assert_eq!(tof[0]["kind"], "tof");
     assert!(!tof[0]["distance_mm"].as_array().unwrap().is_empty());
@@ -180,11 +189,30 @@ fn proxy_tact_recording_is_valid_mcap_and_replays_bit_exactly() {
         .parse()
         .unwrap();
     assert!(cycle >= 1 && cycle <= 5000, "{line}");
-    let joint: usize = line.split("joint ").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
-    let recorded: f64 = line.split("recorded ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    let joint: usize = line
+        .split("joint ")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let recorded: f64 = line
+        .split("recorded ")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
     assert_eq!(
         recorded.to_bits(),
-        cycles[cycle - 1]["command"][joint].as_f64().unwrap().to_bits(),
+        cycles[cycle - 1]["command"][joint]
+            .as_f64()
+            .unwrap()
+            .to_bits(),
         "{line}"
     );
     // Earlier cycles were identical, so they must not all be zero commands: the
@@ -201,17 +229,28 @@ fn tactile_contacts_are_recorded_and_replayed() {
     let msgs = messages(&file);
     let skin = &msgs["/priostack/input/skin"];
     // The skin publishes at 20 Hz.
-    assert!((500..=540).contains(&skin.len()), "{} skin frames", skin.len());
+    assert!(
+        (500..=540).contains(&skin.len()),
+        "{} skin frames",
+        skin.len()
+    );
     assert_eq!(skin[0]["kind"], "tactile");
     let with_contacts = msgs["/priostack/monitor"]
         .iter()
         .filter(|m| !m["contacts"].as_array().unwrap().is_empty())
         .count();
-    assert!(with_contacts > 10, "{with_contacts} monitoring states with contacts");
+    assert!(
+        with_contacts > 10,
+        "{with_contacts} monitoring states with contacts"
+    );
 
     let o = priostack(&["replay", file.to_str().unwrap()]);
     assert!(o.status.success(), "{}", out(&o));
-    assert!(out(&o).contains("26000 cycles, all commands bit-identical"), "{}", out(&o));
+    assert!(
+        out(&o).contains("26000 cycles, all commands bit-identical"),
+        "{}",
+        out(&o)
+    );
 
     // A different contact gain only matters once the skin feels something: the
     // first difference comes after the first contact, so the replayed skin

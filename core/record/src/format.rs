@@ -208,7 +208,9 @@ impl<'a> InputMsg<'a> {
 
 /// Decode an input message body: (cycle, sample), or what is wrong.
 pub(crate) fn input_from(v: &Value) -> Result<(u64, OwnedSample), &'static str> {
-    let cycle = v["cycle"].as_u64().ok_or("`cycle` is not an unsigned integer")?;
+    let cycle = v["cycle"]
+        .as_u64()
+        .ok_or("`cycle` is not an unsigned integer")?;
     let sequence = v["sequence"]
         .as_u64()
         .ok_or("`sequence` is not an unsigned integer")?;
@@ -396,15 +398,19 @@ mod tests {
         // Uniform values in a robot's range exercise the common digit counts.
         let joints: Vec<f64> = (0..20_000).map(|_| rng.random_range(-3.0..3.0)).collect();
         assert_eq!(
-            round_trip(&joints).iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            round_trip(&joints)
+                .iter()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>(),
             joints.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
     }
 
     #[test]
     fn non_finite_values_are_strings() {
-        let text = serde_json::to_string(&F64s(&[f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0]))
-            .unwrap();
+        let text =
+            serde_json::to_string(&F64s(&[f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0]))
+                .unwrap();
         assert_eq!(text, r#"["NaN","inf","-inf",-0.0]"#);
         assert!(round_trip(&[f64::NAN])[0].is_nan());
         assert_eq!(f64_from(&json!("nan")), None);
@@ -437,7 +443,8 @@ mod tests {
             assert_eq!(back.stamp.to_bits(), (-0.0f64).to_bits());
         }
         // A taxel value out of u16 range is refused, not truncated.
-        let bad = json!({"cycle": 1, "sequence": 1, "stamp": 0.0, "kind": "tactile", "raw": [65536]});
+        let bad =
+            json!({"cycle": 1, "sequence": 1, "stamp": 0.0, "kind": "tactile", "raw": [65536]});
         assert!(input_from(&bad).is_err());
     }
 }

@@ -36,7 +36,7 @@ mod write;
 
 pub use format::{OwnedData, OwnedSample};
 pub use replay::{
-    Cycles, Mismatch, Replay, ReplayCycle, ReplayError, ReplayReport, RecordedCycle, replay,
+    Cycles, Mismatch, RecordedCycle, Replay, ReplayCycle, ReplayError, ReplayReport, replay,
 };
 pub use write::{CycleRecord, RecordError, Recorder};
 

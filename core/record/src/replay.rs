@@ -271,7 +271,9 @@ impl Cycles<'_> {
                     self.latest[i] = Some(sample);
                 }
                 None => {
-                    let cycle = v["cycle"].as_u64().ok_or_else(|| err("no `cycle`".into()))?;
+                    let cycle = v["cycle"]
+                        .as_u64()
+                        .ok_or_else(|| err("no `cycle`".into()))?;
                     if cycle != self.current.cycle + 1 {
                         return Err(err(format!(
                             "cycle {cycle} follows cycle {}",

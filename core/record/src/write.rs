@@ -135,9 +135,8 @@ impl Recorder {
             .compression(Some(mcap::Compression::Zstd))
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
-        let mut schema = |name: &str, v: Value| {
-            writer.add_schema(name, "jsonschema", v.to_string().as_bytes())
-        };
+        let mut schema =
+            |name: &str, v: Value| writer.add_schema(name, "jsonschema", v.to_string().as_bytes());
         let stack_s = schema("priostack.stack", stack_schema()).map_err(mcap_err)?;
         let cycle_s = schema("priostack.cycle", cycle_schema()).map_err(mcap_err)?;
         let input_s = schema("priostack.input_sample", input_schema()).map_err(mcap_err)?;
@@ -269,7 +268,11 @@ impl Recorder {
             }
             self.last_sequences[i] = Some(s.sequence);
             let name = std::mem::take(&mut self.input_names[i]);
-            let r = self.put_json(self.input_channels[i], t, &InputMsg::new(self.cycles, &name, s));
+            let r = self.put_json(
+                self.input_channels[i],
+                t,
+                &InputMsg::new(self.cycles, &name, s),
+            );
             self.input_names[i] = name;
             r?;
         }

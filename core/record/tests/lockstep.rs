@@ -10,13 +10,19 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
 }
 
 fn plugin_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap().to_path_buf();
-    let lib = format!("{}contact{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let lib = format!(
+        "{}contact{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    );
     [deps.clone(), deps.parent().unwrap().to_path_buf()]
         .into_iter()
         .find(|d| d.join(&lib).is_file())
@@ -34,7 +40,8 @@ struct Seen {
 
 #[test]
 fn both_writers_record_what_the_runtime_saw_and_it_replays_bit_exactly() {
-    let dir = std::env::temp_dir().join(format!("priostack-record-lockstep-{}", std::process::id()));
+    let dir =
+        std::env::temp_dir().join(format!("priostack-record-lockstep-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (file_a, file_b) = (dir.join("a.mcap"), dir.join("b.mcap"));
     // The plugin path is part of the recorded text, so replay finds this build's plugins.
@@ -46,7 +53,11 @@ fn both_writers_record_what_the_runtime_saw_and_it_replays_bit_exactly() {
     );
     let rt = Runtime::new(Stack::from_str(&text, &path).unwrap()).unwrap();
     let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
-    let config = SimConfig { seed: 7, dt: rt.dt(), ..SimConfig::default() };
+    let config = SimConfig {
+        seed: 7,
+        dt: rt.dt(),
+        ..SimConfig::default()
+    };
     let mut ls = Lockstep::new(rt, scene, 0, config).unwrap();
     let mut rec_a = Recorder::create(&file_a, &ls.runtime).unwrap();
     let mut rec_b = Recorder::create(&file_b, &ls.runtime).unwrap();
@@ -54,14 +65,26 @@ fn both_writers_record_what_the_runtime_saw_and_it_replays_bit_exactly() {
     let (mut owned, mut seen) = (Vec::new(), Vec::new());
     for _ in 0..400 {
         ls.control_with(|rt, time, q, samples| {
-            rec_a.record_cycle(time, q, samples, rt.command(), rt.status()).unwrap();
-            owned.push(CycleRecord::capture(time, q, samples, rt.command(), rt.status(), &mut last));
+            rec_a
+                .record_cycle(time, q, samples, rt.command(), rt.status())
+                .unwrap();
+            owned.push(CycleRecord::capture(
+                time,
+                q,
+                samples,
+                rt.command(),
+                rt.status(),
+                &mut last,
+            ));
             seen.push(Seen {
                 time,
                 q: q.to_vec(),
                 command: rt.command().to_vec(),
                 status: rt.status(),
-                samples: samples.iter().map(|s| s.as_ref().map(OwnedSample::from_sample)).collect(),
+                samples: samples
+                    .iter()
+                    .map(|s| s.as_ref().map(OwnedSample::from_sample))
+                    .collect(),
             });
         })
         .unwrap();
@@ -78,9 +101,17 @@ fn both_writers_record_what_the_runtime_saw_and_it_replays_bit_exactly() {
     let mut new_per_input = [0usize; 3];
     for (i, r) in owned.iter().enumerate() {
         for (k, s) in r.new_samples.iter().enumerate() {
-            let prev = if i == 0 { None } else { seen[i - 1].samples[k].as_ref().map(|s| s.sequence) };
+            let prev = if i == 0 {
+                None
+            } else {
+                seen[i - 1].samples[k].as_ref().map(|s| s.sequence)
+            };
             let now = seen[i].samples[k].as_ref().map(|s| s.sequence);
-            assert_eq!(s.is_some(), now.is_some() && now != prev, "cycle {i} input {k}");
+            assert_eq!(
+                s.is_some(),
+                now.is_some() && now != prev,
+                "cycle {i} input {k}"
+            );
             new_per_input[k] += usize::from(s.is_some());
         }
     }
@@ -94,7 +125,10 @@ fn both_writers_record_what_the_runtime_saw_and_it_replays_bit_exactly() {
     let rb = Replay::open(&file_b).unwrap();
     assert_eq!(ra.input_names(), ["joints", "skin", "tof"]);
     assert_eq!(ra.stack_text(), text);
-    assert_eq!(ra.stack_file().canonicalize().unwrap(), path.canonicalize().unwrap());
+    assert_eq!(
+        ra.stack_file().canonicalize().unwrap(),
+        path.canonicalize().unwrap()
+    );
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     let ca: Vec<_> = ra.cycles().unwrap().map(Result::unwrap).collect();
     let cb: Vec<_> = rb.cycles().unwrap().map(Result::unwrap).collect();
@@ -112,8 +146,13 @@ fn both_writers_record_what_the_runtime_saw_and_it_replays_bit_exactly() {
     // Message counts in the summary match.
     let bytes = std::fs::read(&file_a).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-    let counts: BTreeMap<String, u64> = summary.stats.unwrap().channel_message_counts.iter()
-        .map(|(id, n)| (summary.channels[id].topic.clone(), *n)).collect();
+    let counts: BTreeMap<String, u64> = summary
+        .stats
+        .unwrap()
+        .channel_message_counts
+        .iter()
+        .map(|(id, n)| (summary.channels[id].topic.clone(), *n))
+        .collect();
     assert_eq!(counts["/priostack/cycle"], 400);
     assert_eq!(counts["/priostack/input/skin"], new_per_input[1] as u64);
     assert_eq!(counts["/priostack/input/tof"], new_per_input[2] as u64);
