@@ -188,7 +188,7 @@ fn proxy_tact_recording_is_valid_mcap_and_replays_bit_exactly() {
         .unwrap()
         .parse()
         .unwrap();
-    assert!(cycle >= 1 && cycle <= 5000, "{line}");
+    assert!((1..=5000).contains(&cycle), "{line}");
     let joint: usize = line
         .split("joint ")
         .nth(1)
@@ -215,8 +215,6 @@ fn proxy_tact_recording_is_valid_mcap_and_replays_bit_exactly() {
             .to_bits(),
         "{line}"
     );
-    // Earlier cycles were identical, so they must not all be zero commands: the
-    // first differing cycle is where the gain first matters.
     std::fs::remove_file(&file).unwrap();
 }
 

@@ -261,8 +261,8 @@ impl Recorder {
         self.check_count(samples.len())?;
         self.cycles += 1;
         let t = log_time(time);
-        for i in 0..samples.len() {
-            let Some(s) = &samples[i] else { continue };
+        for (i, s) in samples.iter().enumerate() {
+            let Some(s) = s else { continue };
             if self.last_sequences[i] == Some(s.sequence) {
                 continue;
             }
@@ -284,10 +284,8 @@ impl Recorder {
         self.check_count(rec.new_samples.len())?;
         self.cycles += 1;
         let t = log_time(rec.time);
-        for i in 0..rec.new_samples.len() {
-            let Some(s) = &rec.new_samples[i] else {
-                continue;
-            };
+        for (i, s) in rec.new_samples.iter().enumerate() {
+            let Some(s) = s else { continue };
             self.last_sequences[i] = Some(s.sequence);
             let name = std::mem::take(&mut self.input_names[i]);
             let r = self.put_json(
