@@ -12,6 +12,7 @@ mod monitor_server;
 mod monitor_view;
 mod new_plugin;
 mod plot;
+mod replay;
 mod robot;
 mod run;
 mod sim;
@@ -41,6 +42,8 @@ enum Command {
     Monitor(monitor_view::MonitorArgs),
     /// Run a stack in lockstep with the built-in simulator and draw Fig. 6.
     Sim(sim::SimArgs),
+    /// Re-run a stack on a recording (`sim --record`) and compare every command bit for bit.
+    Replay(replay::ReplayArgs),
     /// The paper's experiment: stacks × starts × seeded repetitions, Table I.
     Experiment(experiment::ExperimentArgs),
     /// Write a ready-to-build out-of-tree task plugin (Rust crate or C project).
@@ -72,5 +75,6 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Experiment(args) => experiment::run(args),
         Command::NewPlugin(args) => new_plugin::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Replay(args) => replay::run(args),
     }
 }
