@@ -29,12 +29,14 @@ pub struct MonitorServer {
 }
 
 impl MonitorServer {
-    /// Declare the keys under `prefix` and start publishing `rx`'s snapshots.
+    /// Declare the keys under `prefix` and start publishing `rx`'s snapshots;
+    /// `tap` sees every state message too (the recorder).
     pub fn start(
         session: zenoh::Session,
         prefix: &str,
         mut rx: MonitorRx,
         stack: Value,
+        mut tap: Option<Box<dyn FnMut(&Value) + Send>>,
     ) -> Result<MonitorServer> {
         let key = |k: &str| format!("{prefix}/{k}");
         let state_pub = session
@@ -104,6 +106,9 @@ impl MonitorServer {
                     while let Some(v) = rx.next_json() {
                         let _ = state_pub.put(v.to_string()).wait();
                         published += 1;
+                        if let Some(tap) = tap.as_mut() {
+                            tap(&v);
+                        }
                         last_state = Some(v);
                     }
                     if last_health.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) || stopping {

@@ -15,9 +15,11 @@ use priostack_engine::cycle::{CycleStats, InputSample, Pacer, Runtime, Status};
 use priostack_engine::io::InputPort;
 use priostack_engine::monitor::{self, CycleTimes};
 use priostack_engine::wire::{self, AlignedBuf, COMMAND_FLAG_STOPPING, Message, MsgType, Stamper};
+use priostack_record::{CycleRecord, Recorder};
 use priostack_sim::lockstep::{Lockstep, MAX_INPUTS};
 use priostack_sim::{Scene, SimConfig};
 use std::path::PathBuf;
+use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 
 /// Largest opaque (`bytes`) input message accepted.
@@ -41,8 +43,82 @@ pub struct RunArgs {
     /// Write a JSON summary (cycle times, deadline misses, faults) here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Record inputs, commands and monitoring to this MCAP file (replay with
+    /// `priostack replay`). Recording copies each new sample on the control
+    /// thread (an allocation per new frame); the file is written by another
+    /// thread through a bounded queue, and what does not fit is counted.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+/// What the recording thread receives.
+enum ToRecorder {
+    Cycle(Box<CycleRecord>),
+    Monitor(f64, serde_json::Value),
+}
+
+/// A recorder running on its own thread.
+struct RecordingThread {
+    tx: Option<SyncSender<ToRecorder>>,
+    thread: Option<std::thread::JoinHandle<Result<u64>>>,
+    last_sequences: Vec<Option<u64>>,
+    dropped: u64,
+}
+
+impl RecordingThread {
+    fn start(path: &std::path::Path, runtime: &Runtime) -> Result<RecordingThread> {
+        let mut recorder = Recorder::create(path, runtime)
+            .with_context(|| format!("creating recording {}", path.display()))?;
+        let (tx, rx) = sync_channel::<ToRecorder>(4096);
+        let thread = std::thread::Builder::new()
+            .name("priostack-record".into())
+            .spawn(move || -> Result<u64> {
+                while let Ok(m) = rx.recv() {
+                    match m {
+                        ToRecorder::Cycle(c) => recorder.write(&c)?,
+                        ToRecorder::Monitor(t, v) => recorder.record_monitor(t, &v)?,
+                    }
+                }
+                let n = recorder.cycles();
+                recorder.finish()?;
+                Ok(n)
+            })?;
+        Ok(RecordingThread {
+            tx: Some(tx),
+            thread: Some(thread),
+            last_sequences: vec![None; runtime.input_names().count()],
+            dropped: 0,
+        })
+    }
+
+    fn cycle(&mut self, rt: &Runtime, time: f64, q: &[f64], samples: &[Option<InputSample<'_>>]) {
+        let rec = CycleRecord::capture(
+            time,
+            q,
+            samples,
+            rt.command(),
+            rt.status(),
+            &mut self.last_sequences,
+        );
+        if let Some(tx) = &self.tx
+            && tx.try_send(ToRecorder::Cycle(Box::new(rec))).is_err()
+        {
+            self.dropped += 1;
+        }
+    }
+
+    fn finish(mut self) -> Result<(u64, u64)> {
+        drop(self.tx.take());
+        let n = self
+            .thread
+            .take()
+            .expect("started")
+            .join()
+            .map_err(|_| anyhow::anyhow!("recording thread panicked"))??;
+        Ok((n, self.dropped))
+    }
 }
 
 /// What a run measured.
@@ -117,16 +193,28 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
             wire::joint_command_len(dof),
         )
         .with_context(|| format!("{path}: [output]"))?;
+    let mut recording = match &args.record {
+        Some(p) => Some(RecordingThread::start(p, &runtime)?),
+        None => None,
+    };
     let mut monitor_tx = None;
-    let _server = if stack.monitor.enabled {
+    let server = if stack.monitor.enabled {
         let (tx, rx) = monitor::channel(&runtime, stack.monitor.rate_hz, 8);
         monitor_tx = Some(tx);
         let session = io.session()?.clone();
+        // Monitoring states go to the recording too (from the monitor thread).
+        let tap = recording.as_ref().and_then(|r| r.tx.clone()).map(|tx| {
+            Box::new(move |v: &serde_json::Value| {
+                let t = v["time"].as_f64().unwrap_or(0.0);
+                let _ = tx.try_send(ToRecorder::Monitor(t, v.clone()));
+            }) as Box<dyn FnMut(&serde_json::Value) + Send>
+        });
         Some(MonitorServer::start(
             session,
             &stack.monitor.key_prefix,
             rx,
             monitor::stack_json(&runtime),
+            tap,
         )?)
     } else {
         None
@@ -205,6 +293,9 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
         let len = stamper.joint_command(out.spare(), wire::now_ns(), command, flags)?;
         command_pub.publish(&out.spare()[..len])?;
         stats.record(t0.elapsed().as_nanos() as u64);
+        if let Some(r) = recording.as_mut() {
+            r.cycle(&runtime, time, q, &samples[..n]);
+        }
         if let Some(tx) = monitor_tx.as_mut() {
             let last = runtime.last_cycle_ns();
             let overruns = pacer.overruns();
@@ -225,8 +316,22 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
         monitor_dropped: monitor_tx.as_ref().map_or(0, |t| t.dropped()),
         stats,
     };
-    // Let the monitoring server publish the final state.
+    // Let the monitoring server publish the final state, then stop it (which
+    // also closes its tap into the recording).
     std::thread::sleep(Duration::from_millis(100));
+    drop(server);
+    if let Some(r) = recording {
+        let (n, dropped) = r.finish()?;
+        println!(
+            "recorded {n} cycles to {}{}",
+            args.record.as_ref().expect("recording").display(),
+            if dropped > 0 {
+                format!(" ({dropped} cycles dropped: the writer was behind; replay will differ)")
+            } else {
+                String::new()
+            }
+        );
+    }
     for p in &ports {
         let s = p.stats();
         if s.undecodable > 0 || s.errors > 0 {
