@@ -34,10 +34,13 @@ fn plugin_dir() -> PathBuf {
         std::env::consts::DLL_PREFIX,
         std::env::consts::DLL_SUFFIX
     );
-    [deps.to_path_buf(), deps.parent().expect("profile").to_path_buf()]
-        .into_iter()
-        .find(|d| d.join(&name).is_file())
-        .unwrap_or_else(|| panic!("plugin {name} not built next to {}", exe.display()))
+    [
+        deps.to_path_buf(),
+        deps.parent().expect("profile").to_path_buf(),
+    ]
+    .into_iter()
+    .find(|d| d.join(&name).is_file())
+    .unwrap_or_else(|| panic!("plugin {name} not built next to {}", exe.display()))
 }
 
 fn runtime() -> Runtime {
@@ -187,7 +190,11 @@ fn a_killed_publisher_makes_the_input_stale_and_a_restart_recovers_it() {
     assert!(!rt.input_stale(0), "fresh again after the restart");
     let after = lp.seen.expect("samples").0;
     assert!(after > before_kill, "sequence continues across the restart");
-    assert_eq!(rt.faults().rejected_samples, 0, "restart not taken for a replay");
+    assert_eq!(
+        rt.faults().rejected_samples,
+        0,
+        "restart not taken for a replay"
+    );
     assert_eq!(port.stats().duplicates, 0);
     // The stop is latched until reset; after reset the stack runs again.
     assert_ne!(rt.status(), Status::Running, "the safe stop is latched");

@@ -37,8 +37,8 @@ fn set(c: &mut zenoh::Config, key: &str, value: &str) {
 /// The router of `secure.json5`, listening on `port`.
 fn secure_router(port: u16) -> zenoh::Session {
     let file = repo().join("configs/zenoh/secure.json5");
-    let mut c = zenoh::Config::from_file(&file)
-        .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let mut c =
+        zenoh::Config::from_file(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
     set(
         &mut c,
         "listen/endpoints",
