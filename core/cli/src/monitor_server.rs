@@ -22,6 +22,9 @@ use zenoh::Wait;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
+/// Sees every state message the server publishes (the recorder's tap).
+pub type StateTap = Box<dyn FnMut(&Value) + Send>;
+
 /// A running monitoring server; stops when dropped.
 pub struct MonitorServer {
     stop: Arc<AtomicBool>,
@@ -36,7 +39,7 @@ impl MonitorServer {
         prefix: &str,
         mut rx: MonitorRx,
         stack: Value,
-        mut tap: Option<Box<dyn FnMut(&Value) + Send>>,
+        mut tap: Option<StateTap>,
     ) -> Result<MonitorServer> {
         let key = |k: &str| format!("{prefix}/{k}");
         let state_pub = session

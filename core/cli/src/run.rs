@@ -5,7 +5,7 @@
 //! `--in-process` instead serves every input from the built-in simulator in
 //! the same process (a demo without a second process).
 
-use crate::monitor_server::MonitorServer;
+use crate::monitor_server::{MonitorServer, StateTap};
 use crate::sim::Target;
 use crate::wiring::{Endpoints, ZenohArgs};
 use anyhow::{Context, Result, bail};
@@ -207,7 +207,7 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
             Box::new(move |v: &serde_json::Value| {
                 let t = v["time"].as_f64().unwrap_or(0.0);
                 let _ = tx.try_send(ToRecorder::Monitor(t, v.clone()));
-            }) as Box<dyn FnMut(&serde_json::Value) + Send>
+            }) as StateTap
         });
         Some(MonitorServer::start(
             session,
