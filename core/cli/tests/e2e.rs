@@ -23,9 +23,21 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// The directories holding this build's plugin cdylibs (a clean build puts
+/// them in `deps/`, not next to the binary).
+fn plugin_dirs() -> String {
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap();
+    std::env::join_paths([deps, deps.parent().unwrap()])
+        .unwrap()
+        .into_string()
+        .unwrap()
+}
+
 fn priostack() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_priostack"));
-    c.current_dir(repo());
+    c.current_dir(repo())
+        .env("PRIOSTACK_PLUGIN_PATH", plugin_dirs());
     c
 }
 
