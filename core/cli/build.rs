@@ -1,4 +1,4 @@
-//! Export the binary's symbols dynamically so `src/alloc_count.rs` can
+//! Export the binary's symbols dynamically so `priostack-alloc-count` can
 //! interpose libc's `malloc` for the plugin libraries too (`priostack bench`
 //! counts the allocations of the whole process, not only of the binary).
 fn main() {

@@ -9,12 +9,12 @@
 //!
 //! Reported: cycle time p50/p99/p99.9/max, the p50 of each stage (and of each
 //! task's plugin `update`), allocations per cycle (whole process on glibc,
-//! plugin libraries included, see `alloc_count`), and the headroom against
+//! plugin libraries included, see `priostack-alloc-count`), and the headroom against
 //! the stack's rate.
 
-use crate::alloc_count;
 use crate::sim::Target;
 use anyhow::{Context, Result, bail};
+use priostack_alloc_count as alloc_count;
 use priostack_engine::config::Stack;
 use priostack_engine::cycle::{Runtime, Stage, Status};
 use priostack_sim::lockstep::Lockstep;
@@ -82,7 +82,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let mut allocations = 0u64;
     let mut last_seq = (None, None);
     for _ in 0..cycles {
-        let (r, allocs) = alloc_count::counted(|| ls.control());
+        let (r, allocs) = alloc_count::counted_process(|| ls.control());
         r?;
         allocations += allocs;
         let rt = &ls.runtime;
@@ -152,7 +152,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         "headroom": period_us / p999.max(1e-3),
         "cycles": measured,
         "allocations": allocations,
-        "allocations_counted": if alloc_count::supported() { "process (libc malloc interposed, plugins included)" } else { "none (not glibc)" },
+        "allocations_counted": if alloc_count::SUPPORTED { "process (libc malloc interposed, plugins included)" } else { "none (not glibc)" },
         "perception_on_new_frame_us": {"p50": perception_frames, "frames": frames},
         "stack": t.stack.display().to_string(),
     });
@@ -172,7 +172,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     println!("  perception on a new frame {perception_frames:>7.2} (p50 over {frames} frames)");
     println!(
         "allocations per cycle: {per_cycle} ({allocations} in {measured} cycles{})",
-        if alloc_count::supported() {
+        if alloc_count::SUPPORTED {
             ", whole process"
         } else {
             "; not counted on this platform"

@@ -4,7 +4,6 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-mod alloc_count;
 mod bench;
 mod check;
 mod experiment;
@@ -12,6 +11,7 @@ mod monitor_server;
 mod monitor_view;
 mod new_plugin;
 mod plot;
+mod realtime;
 mod replay;
 mod robot;
 mod run;

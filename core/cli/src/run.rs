@@ -13,7 +13,7 @@ use priostack_abi::PS_FLAG_DONE;
 use priostack_engine::config::{InputKind, Stack};
 use priostack_engine::cycle::{CycleStats, InputSample, Pacer, Runtime, Status};
 use priostack_engine::io::InputPort;
-use priostack_engine::monitor::{self, CycleTimes};
+use priostack_engine::monitor::{self, CycleTimes, MonitorTx};
 use priostack_engine::wire::{self, AlignedBuf, COMMAND_FLAG_STOPPING, Message, MsgType, Stamper};
 use priostack_record::{CycleRecord, Recorder};
 use priostack_sim::lockstep::{Lockstep, MAX_INPUTS};
@@ -49,6 +49,11 @@ pub struct RunArgs {
     /// thread through a bounded queue, and what does not fit is counted.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Run the control thread under SCHED_FIFO at this priority (1-99;
+    /// Linux, needs CAP_SYS_NICE or an rtprio limit). Monitoring, recording
+    /// and transport threads keep the normal policy.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -129,6 +134,8 @@ struct Summary {
     overruns: u64,
     monitor_sent: u64,
     monitor_dropped: u64,
+    /// Measured joint positions after the last cycle.
+    q_final: Vec<f64>,
 }
 
 /// Run `priostack run`.
@@ -197,28 +204,14 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
         Some(p) => Some(RecordingThread::start(p, &runtime)?),
         None => None,
     };
-    let mut monitor_tx = None;
-    let server = if stack.monitor.enabled {
-        let (tx, rx) = monitor::channel(&runtime, stack.monitor.rate_hz, 8);
-        monitor_tx = Some(tx);
-        let session = io.session()?.clone();
-        // Monitoring states go to the recording too (from the monitor thread).
-        let tap = recording.as_ref().and_then(|r| r.tx.clone()).map(|tx| {
-            Box::new(move |v: &serde_json::Value| {
-                let t = v["time"].as_f64().unwrap_or(0.0);
-                let _ = tx.try_send(ToRecorder::Monitor(t, v.clone()));
-            }) as StateTap
-        });
-        Some(MonitorServer::start(
-            session,
-            &stack.monitor.key_prefix,
-            rx,
-            monitor::stack_json(&runtime),
-            tap,
-        )?)
-    } else {
-        None
-    };
+    // Monitoring states go to the recording too (from the monitor thread).
+    let tap = recording.as_ref().and_then(|r| r.tx.clone()).map(|tx| {
+        Box::new(move |v: &serde_json::Value| {
+            let t = v["time"].as_f64().unwrap_or(0.0);
+            let _ = tx.try_send(ToRecorder::Monitor(t, v.clone()));
+        }) as StateTap
+    });
+    let (mut monitor_tx, server) = start_monitoring(&runtime, &mut io, tap)?;
 
     println!(
         "running {path} at {} Hz: joint state on `{}`, command on `{}`{}",
@@ -252,6 +245,9 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
         std::thread::sleep(Duration::from_millis(1));
     }
 
+    if let Some(p) = args.rt_priority {
+        crate::realtime::enter(p)?;
+    }
     let mut stamper = Stamper::new(Stamper::fresh_id());
     let mut out = AlignedBuf::with_capacity(wire::joint_command_len(dof));
     let mut pacer = Pacer::new(stack.robot.rate_hz, Duration::from_micros(200));
@@ -259,6 +255,7 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
     let limit = args.seconds.unwrap_or(f64::INFINITY);
     let started = Instant::now();
     let n = names.len();
+    let mut last_q = vec![0.0; dof];
     loop {
         let tick = pacer.wait();
         if tick.consecutive >= stack.limits.max_overruns && runtime.status() == Status::Running {
@@ -284,6 +281,9 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
             _ => &[][..],
         };
         runtime.step(time, q, &samples[..n])?;
+        if q.len() == last_q.len() {
+            last_q.copy_from_slice(q);
+        }
         let command = runtime.command();
         let flags = if runtime.status() == Status::Running {
             0
@@ -315,6 +315,7 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
         monitor_sent: monitor_tx.as_ref().map_or(0, |t| t.sent()),
         monitor_dropped: monitor_tx.as_ref().map_or(0, |t| t.dropped()),
         stats,
+        q_final: last_q,
     };
     // Let the monitoring server publish the final state, then stop it (which
     // also closes its tap into the recording).
@@ -347,6 +348,29 @@ fn run_transports(args: &RunArgs, mut runtime: Runtime) -> Result<()> {
     report(args, &runtime, &summary)
 }
 
+/// The cycle's side of monitoring and the server publishing it over zenoh,
+/// when the stack's `[monitor]` is enabled.
+fn start_monitoring(
+    runtime: &Runtime,
+    io: &mut Endpoints,
+    tap: Option<StateTap>,
+) -> Result<(Option<MonitorTx>, Option<MonitorServer>)> {
+    let stack = runtime.stack();
+    if !stack.monitor.enabled {
+        return Ok((None, None));
+    }
+    let (tx, rx) = monitor::channel(runtime, stack.monitor.rate_hz, 8);
+    let session = io.session()?.clone();
+    let server = MonitorServer::start(
+        session,
+        &stack.monitor.key_prefix,
+        rx,
+        monitor::stack_json(runtime),
+        tap,
+    )?;
+    Ok((Some(tx), Some(server)))
+}
+
 fn run_in_process(args: &RunArgs, runtime: Runtime) -> Result<()> {
     let t = &args.target;
     let rate = runtime.stack().robot.rate_hz;
@@ -358,7 +382,16 @@ fn run_in_process(args: &RunArgs, runtime: Runtime) -> Result<()> {
         joint_damping: t.joint_damping,
         ..SimConfig::default()
     };
+    let mut io = Endpoints::new(
+        "priostack-run",
+        &args.zenoh,
+        runtime.stack().zenoh.config.as_deref(),
+    )?;
+    let (mut monitor_tx, server) = start_monitoring(&runtime, &mut io, None)?;
     let mut ls = Lockstep::new(runtime, scene, t.start as usize - 1, config)?;
+    if let Some(p) = args.rt_priority {
+        crate::realtime::enter(p)?;
+    }
     let mut pacer = Pacer::new(rate, Duration::from_micros(200));
     let mut stats = CycleStats::new(Duration::from_millis(10));
     let limit = args.seconds.unwrap_or(f64::INFINITY);
@@ -376,6 +409,13 @@ fn run_in_process(args: &RunArgs, runtime: Runtime) -> Result<()> {
         let t0 = Instant::now();
         let info = ls.control()?;
         stats.record(t0.elapsed().as_nanos() as u64);
+        if let Some(tx) = monitor_tx.as_mut() {
+            let last = ls.runtime.last_cycle_ns();
+            let overruns = pacer.overruns();
+            tx.offer(&ls.runtime, ls.sim.q(), || {
+                CycleTimes::from_stats(&stats, last, overruns)
+            });
+        }
         ls.actuate();
         if info.done || ls.runtime.status() == Status::Stopped || info.time >= limit {
             break;
@@ -385,10 +425,16 @@ fn run_in_process(args: &RunArgs, runtime: Runtime) -> Result<()> {
         cycles: stats.count(),
         wall: started.elapsed().as_secs_f64(),
         overruns: pacer.overruns(),
-        monitor_sent: 0,
-        monitor_dropped: 0,
+        monitor_sent: monitor_tx.as_ref().map_or(0, |t| t.sent()),
+        monitor_dropped: monitor_tx.as_ref().map_or(0, |t| t.dropped()),
         stats,
+        q_final: ls.sim.q().to_vec(),
     };
+    if server.is_some() {
+        // Let the monitoring server publish the final state.
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    drop(server);
     report(args, &ls.runtime, &summary)
 }
 
@@ -447,6 +493,9 @@ fn report(args: &RunArgs, rt: &Runtime, s: &Summary) -> Result<()> {
                 "rejected_samples": f.rejected_samples,
             },
             "monitor": {"sent": s.monitor_sent, "dropped": s.monitor_dropped},
+            "scheduling": crate::realtime::policy(),
+            "q_final": s.q_final,
+            "command_final": rt.command(),
         });
         std::fs::write(path, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("writing {}", path.display()))?;

@@ -369,3 +369,228 @@ fn driver_frames_become_contacts_in_monitoring() {
     // 12 taxels × 600 counts above the baseline, less the activation threshold.
     assert!(c["force"].as_f64().unwrap() > 1000.0, "{c}");
 }
+
+/// A zenoh client session to `endpoint`, retried until the controller
+/// listens.
+fn zenoh_client(endpoint: &str) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", r#""client""#.to_owned()),
+        ("connect/endpoints", format!(r#"["{endpoint}"]"#)),
+        ("scouting/multicast/enabled", "false".to_owned()),
+    ] {
+        c.insert_json5(k, &v).unwrap();
+    }
+    let started = Instant::now();
+    loop {
+        match zenoh::open(c.clone()).wait() {
+            Ok(s) => return s,
+            Err(e) if started.elapsed() > Duration::from_secs(30) => {
+                panic!("cannot connect to {endpoint}: {e}")
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+        }
+    }
+}
+
+fn run_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Issue 6, item 15: a monitoring client that reads far slower than states
+/// are published, and one that floods the controller's queryables and keys,
+/// change nothing in the control: the runs with them command exactly what
+/// the run without them commanded (the in-process simulator is deterministic
+/// in controller time), never safe-stop, offer every cycle's snapshot and
+/// drop (and count) what the monitoring thread could not send. Timing
+/// figures of every run are printed, not asserted; where the machine allows
+/// SCHED_FIFO, the hostile run is repeated with `--rt-priority`.
+#[test]
+fn slow_and_flooding_monitoring_clients_leave_the_control_alone() {
+    let dir = temp_dir("hostile");
+    let prefix = format!("e2e{}hostile", std::process::id());
+    let shipped = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
+    // A state message every cycle: the heaviest monitoring a stack can ask for.
+    let stack_text = std::fs::read_to_string(&shipped).unwrap();
+    assert!(
+        stack_text.contains("rate_hz = 50.0"),
+        "monitor rate line moved"
+    );
+    let stack = dir.join("every_cycle.toml");
+    std::fs::write(
+        &stack,
+        stack_text.replace("rate_hz = 50.0", "rate_hz = 1000.0"),
+    )
+    .unwrap();
+    let run_cmd = |name: &str, endpoint: &str, rt: Option<&str>| {
+        let json = dir.join(format!("{name}.json"));
+        let mut run = priostack();
+        run.args(["run", stack.to_str().unwrap(), "--in-process"])
+            .args(["--start", "1", "--seconds", "4", "--listen", endpoint])
+            .args(["--json", json.to_str().unwrap()]);
+        if let Some(p) = rt {
+            run.args(["--rt-priority", p]);
+        }
+        (start(run, "run --in-process"), json)
+    };
+
+    // Without clients.
+    let (quiet, quiet_json) = run_cmd("quiet", &format!("tcp/127.0.0.1:{}", free_port()), None);
+    let out = quiet.finish(Duration::from_secs(120));
+    assert!(out.status.success(), "quiet run failed\n{}", text(&out));
+    let quiet = run_json(&quiet_json);
+
+    // With a slow reader and a flooder connected for the whole run.
+    let rt_ok = Command::new("chrt")
+        .args(["-f", "1", "true"])
+        .status()
+        .is_ok_and(|s| s.success());
+    let mut variants = vec![("with clients", None)];
+    if rt_ok {
+        variants.push(("with clients, SCHED_FIFO 10", Some("10")));
+    }
+    let mut results = vec![("without clients", quiet.clone())];
+    for (k, (name, rt)) in variants.into_iter().enumerate() {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let (run, json) = run_cmd(&format!("hostile{k}"), &endpoint, rt);
+        let (out, clients) = hostile_clients(&prefix, &endpoint, run);
+        assert!(out.status.success(), "{name}: run failed\n{}", text(&out));
+        let result = run_json(&json);
+        let sent = result["monitor"]["sent"].as_u64().unwrap();
+        println!(
+            "{name}: slow client decoded {} states; flooder got {} query replies and made {} puts",
+            clients.seen, clients.replies, clients.puts
+        );
+        // The clients really were there and really were hostile, and the
+        // controller did not wait for the slow reader.
+        assert!(clients.seen > 0, "{name}: the slow client got no state");
+        assert!(clients.replies >= 50, "{name}: {} replies", clients.replies);
+        assert!(clients.puts >= 1000, "{name}: {} puts", clients.puts);
+        assert!(
+            clients.seen < sent,
+            "{name}: the slow client received all {sent} states: it was not slow"
+        );
+        if rt.is_some() {
+            assert_eq!(result["scheduling"], "SCHED_FIFO", "{result}");
+        }
+        results.push((name, result));
+    }
+    for (name, r) in &results {
+        println!(
+            "{name}: {} cycles, cycle p50 {} µs p99 {} µs max {} µs, {} deadline misses, \
+             monitoring sent {} dropped {} ({})",
+            r["cycles"],
+            r["cycle_us"]["p50"],
+            r["cycle_us"]["p99"],
+            r["cycle_us"]["max"],
+            r["deadline_misses"],
+            r["monitor"]["sent"],
+            r["monitor"]["dropped"],
+            r["scheduling"]
+        );
+    }
+    // Nothing changed in the control.
+    let offered = |r: &Value| {
+        r["monitor"]["sent"].as_u64().unwrap() + r["monitor"]["dropped"].as_u64().unwrap()
+    };
+    for (name, r) in &results {
+        assert_eq!(r["status"], "Running", "{name}: {r}");
+        assert!(r["stop_reason"].is_null(), "{name}: {r}");
+        for f in [
+            "task_errors",
+            "bad_outputs",
+            "stale_cycles",
+            "rejected_samples",
+        ] {
+            assert_eq!(r["faults"][f], 0, "{name}: {f}: {r}");
+        }
+        assert_eq!(r["cycles"], quiet["cycles"], "{name}");
+        assert_eq!(r["time_s"], quiet["time_s"], "{name}");
+        assert_eq!(
+            r["q_final"], quiet["q_final"],
+            "{name}: the arm ended elsewhere with clients connected"
+        );
+        assert_eq!(r["command_final"], quiet["command_final"], "{name}");
+        // Every cycle offered a snapshot; each was sent or dropped and counted.
+        assert_eq!(offered(r), r["cycles"].as_u64().unwrap(), "{name}");
+    }
+}
+
+/// What the hostile clients saw.
+struct ClientCounts {
+    seen: u64,
+    replies: u64,
+    puts: u64,
+}
+
+/// Connect a slow state reader and a flooder to the controller at
+/// `endpoint` and keep them at it until `run` exits.
+fn hostile_clients(prefix: &str, endpoint: &str, run: Running) -> (Output, ClientCounts) {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use zenoh::Wait;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let slow_seen = Arc::new(AtomicU64::new(0));
+    let slow = zenoh_client(endpoint);
+    let seen = Arc::clone(&slow_seen);
+    let slow_sub = slow
+        .declare_subscriber(format!("{prefix}/state"))
+        .callback(move |s| {
+            let v: Option<Value> = serde_json::from_slice(&s.payload().to_bytes()).ok();
+            if v.is_some_and(|v| v["schema"] == "priostack.monitor/1") {
+                seen.fetch_add(1, Ordering::Relaxed);
+            }
+            // A reader at 20 states/s against 1000 published per second.
+            std::thread::sleep(Duration::from_millis(50));
+        })
+        .wait()
+        .unwrap();
+    let flood = zenoh_client(endpoint);
+    let replies = Arc::new(AtomicU64::new(0));
+    let puts = Arc::new(AtomicU64::new(0));
+    let mut flooders = Vec::new();
+    for key in ["stack", "health"] {
+        let (s, stop, replies) = (flood.clone(), Arc::clone(&stop), Arc::clone(&replies));
+        let key = format!("{prefix}/{key}");
+        flooders.push(std::thread::spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                if let Ok(rx) = s.get(&key).wait() {
+                    while let Ok(r) = rx.recv() {
+                        if r.result().is_ok() {
+                            replies.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+        }));
+    }
+    {
+        let (s, stop, puts) = (flood.clone(), Arc::clone(&stop), Arc::clone(&puts));
+        let keys = ["state", "command", "stack", "config/gains", "reload"]
+            .map(|k| format!("{prefix}/{k}"));
+        flooders.push(std::thread::spawn(move || {
+            let junk = vec![0xffu8; 512];
+            while !stop.load(Ordering::Relaxed) {
+                for k in &keys {
+                    if s.put(k, junk.clone()).wait().is_ok() {
+                        puts.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }));
+    }
+    let out = run.finish(Duration::from_secs(120));
+    stop.store(true, Ordering::Relaxed);
+    for f in flooders {
+        f.join().unwrap();
+    }
+    drop(slow_sub);
+    let counts = ClientCounts {
+        seen: slow_seen.load(Ordering::Relaxed),
+        replies: replies.load(Ordering::Relaxed),
+        puts: puts.load(Ordering::Relaxed),
+    };
+    (out, counts)
+}

@@ -7,99 +7,21 @@
 mod common;
 
 use common::{repo, runtime};
+use priostack_alloc_count::counted_process;
 use priostack_engine::monitor::CycleTimes;
 use priostack_sim::lockstep::Lockstep;
 use priostack_sim::{Scene, SimConfig};
-use std::ffi::c_void;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
-// Every allocation of the process is counted, not only the test binary's:
-// each plugin is a cdylib with its own Rust allocator that calls libc's
-// `malloc` directly, so a `#[global_allocator]` here would not see it. The
-// test binary therefore defines the libc allocation functions itself (and is
-// linked with -rdynamic, see build.rs) so the dynamic linker binds every
-// library's calls to these, which count and forward to glibc's internals.
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe extern "C" {
-    fn __libc_malloc(size: usize) -> *mut c_void;
-    fn __libc_calloc(n: usize, size: usize) -> *mut c_void;
-    fn __libc_realloc(p: *mut c_void, size: usize) -> *mut c_void;
-    fn __libc_memalign(align: usize, size: usize) -> *mut c_void;
-    fn __libc_free(p: *mut c_void);
-}
-
-fn count() {
-    if COUNTING.load(Ordering::Relaxed) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-/// # Safety
-/// libc's `malloc` contract.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn malloc(size: usize) -> *mut c_void {
-    count();
-    // SAFETY: forwards to glibc's implementation with the caller's arguments.
-    unsafe { __libc_malloc(size) }
-}
-
-/// # Safety
-/// libc's `calloc` contract.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn calloc(n: usize, size: usize) -> *mut c_void {
-    count();
-    // SAFETY: as above.
-    unsafe { __libc_calloc(n, size) }
-}
-
-/// # Safety
-/// libc's `realloc` contract.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn realloc(p: *mut c_void, size: usize) -> *mut c_void {
-    count();
-    // SAFETY: as above.
-    unsafe { __libc_realloc(p, size) }
-}
-
-/// # Safety
-/// libc's `posix_memalign` contract.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn posix_memalign(out: *mut *mut c_void, align: usize, size: usize) -> i32 {
-    count();
-    // SAFETY: as above; `out` is the caller's valid pointer.
-    unsafe {
-        let p = __libc_memalign(align, size);
-        if p.is_null() {
-            return 12; // ENOMEM
-        }
-        *out = p;
-    }
-    0
-}
-
-/// # Safety
-/// libc's `aligned_alloc` contract.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn aligned_alloc(align: usize, size: usize) -> *mut c_void {
-    count();
-    // SAFETY: as above.
-    unsafe { __libc_memalign(align, size) }
-}
-
-/// # Safety
-/// libc's `free` contract.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn free(p: *mut c_void) {
-    // SAFETY: as above.
-    unsafe { __libc_free(p) }
-}
+// Every allocation of the process is counted, not only the test binary's
+// (plugins are cdylibs with their own allocator shims calling libc's
+// `malloc`): `priostack-alloc-count` interposes libc's allocator, and this
+// test binary is linked with -rdynamic (build.rs) so the libraries bind to it.
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
 
 fn counted<T>(f: impl FnOnce() -> T) -> T {
-    COUNTING.store(true, Ordering::SeqCst);
-    let r = f();
-    COUNTING.store(false, Ordering::SeqCst);
+    let (r, n) = counted_process(f);
+    ALLOCS.fetch_add(n, Ordering::SeqCst);
     r
 }
 

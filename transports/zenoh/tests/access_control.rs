@@ -1,8 +1,13 @@
-//! `configs/zenoh/secure.json5` on loopback: a router with user/password
-//! authentication and access control (default deny). A session without or
-//! with wrong credentials cannot connect; an authenticated user can put only
-//! on the keys its policy allows, everything else is dropped at the router
-//! before it reaches the subscriber.
+//! `configs/zenoh/secure.json5` on loopback: a router that accepts only
+//! mutual-TLS links (client certificates signed by its CA), user/password
+//! authentication and access control (default deny). A session over plain
+//! TCP, with an untrusted or missing certificate, without or with wrong
+//! credentials, or with another user's certificate, cannot connect or cannot
+//! write; an authenticated user can put only on the keys its policy allows,
+//! everything else is dropped at the router before it reaches the subscriber.
+//!
+//! The certificates come from `scripts/zenoh-certs.sh` (the script users
+//! run), once per test process, into a temporary folder.
 //!
 //! Denied puts are checked without timing: the publisher sends the denied
 //! put first and an allowed one after it on the same session (same link,
@@ -12,12 +17,14 @@
 use priostack_engine::io::Subscriber;
 use priostack_transport_conformance::wait_until;
 use priostack_zenoh::ZSubscriber;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use zenoh::Wait;
 
 const COMMAND: &str = "priostack/panda/command";
 const STACK: &str = "priostack/panda/stack";
 const SKIN: &str = "priostack/panda/skin";
+const SENSORS: &str = "priostack/panda/sensors/ring";
 const MAX_LEN: usize = 256;
 
 fn repo() -> PathBuf {
@@ -34,7 +41,48 @@ fn set(c: &mut zenoh::Config, key: &str, value: &str) {
         .unwrap_or_else(|e| panic!("config {key} = {value}: {e}"));
 }
 
-/// The router of `secure.json5`, listening on `port`.
+fn json_path(p: &Path) -> String {
+    format!("{:?}", p.to_str().expect("utf-8 path"))
+}
+
+/// Run `scripts/zenoh-certs.sh` into `dir` for `clients`.
+fn make_certs(dir: &Path, clients: &[&str]) {
+    let mut cmd = std::process::Command::new("bash");
+    cmd.arg(repo().join("scripts/zenoh-certs.sh"))
+        .arg(dir)
+        .arg("--force");
+    for c in clients {
+        cmd.args(["--client", c]);
+    }
+    let out = cmd.output().expect("run scripts/zenoh-certs.sh");
+    assert!(
+        out.status.success(),
+        "zenoh-certs.sh failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The TLS material of this test process: the router's CA and certificates
+/// for the three users (plus one of a user the router does not know), and a
+/// second, unrelated CA with its own `operator` certificate.
+struct Certs {
+    ours: PathBuf,
+    foreign: PathBuf,
+}
+
+fn certs() -> &'static Certs {
+    static CERTS: OnceLock<Certs> = OnceLock::new();
+    CERTS.get_or_init(|| {
+        let base = std::env::temp_dir().join(format!("priostack-tls-{}", std::process::id()));
+        let ours = base.join("ours");
+        let foreign = base.join("foreign");
+        make_certs(&ours, &["operator", "skin", "monitor", "intruder"]);
+        make_certs(&foreign, &["operator"]);
+        Certs { ours, foreign }
+    })
+}
+
+/// The router of `secure.json5`, listening on `tls/127.0.0.1:port`.
 fn secure_router(port: u16) -> zenoh::Session {
     let file = repo().join("configs/zenoh/secure.json5");
     let mut c =
@@ -42,27 +90,89 @@ fn secure_router(port: u16) -> zenoh::Session {
     set(
         &mut c,
         "listen/endpoints",
-        &format!(r#"["tcp/127.0.0.1:{port}"]"#),
+        &format!(r#"["tls/127.0.0.1:{port}"]"#),
     );
     let dict = repo().join("configs/zenoh/credentials.txt");
     set(
         &mut c,
         "transport/auth/usrpwd/dictionary_file",
-        &format!("{:?}", dict.to_str().expect("utf-8 path")),
+        &json_path(&dict),
     );
+    let dir = &certs().ours;
+    for (key, file) in [
+        ("root_ca_certificate", "ca.pem"),
+        ("listen_certificate", "router.pem"),
+        ("listen_private_key", "router-key.pem"),
+    ] {
+        set(
+            &mut c,
+            &format!("transport/link/tls/{key}"),
+            &json_path(&dir.join(file)),
+        );
+    }
     zenoh::open(c).wait().expect("open the secure router")
 }
 
-/// A client of the router at `port`, with `user`/`password` if given.
-fn client(port: u16, creds: Option<(&str, &str)>) -> zenoh::Result<zenoh::Session> {
+/// How a client reaches the router.
+#[derive(Clone, Copy)]
+enum Link<'a> {
+    /// Plain TCP (the router does not listen for it).
+    Tcp,
+    /// TLS trusting `ca_dir/ca.pem`, presenting `cert_dir/NAME.pem` if given.
+    Tls {
+        ca_dir: &'a Path,
+        cert: Option<(&'a Path, &'a str)>,
+    },
+}
+
+/// TLS as a user of the router would set it up: its CA, its own certificate.
+fn tls(user: &str) -> Link<'_> {
+    Link::Tls {
+        ca_dir: &certs().ours,
+        cert: Some((&certs().ours, user)),
+    }
+}
+
+/// A client of the router at `port` over `link`, with `user`/`password` if
+/// given.
+fn client_over(
+    port: u16,
+    link: Link<'_>,
+    creds: Option<(&str, &str)>,
+) -> zenoh::Result<zenoh::Session> {
     let mut c = zenoh::Config::default();
     set(&mut c, "mode", r#""client""#);
+    let scheme = match link {
+        Link::Tcp => "tcp",
+        Link::Tls { .. } => "tls",
+    };
     set(
         &mut c,
         "connect/endpoints",
-        &format!(r#"["tcp/127.0.0.1:{port}"]"#),
+        &format!(r#"["{scheme}/127.0.0.1:{port}"]"#),
     );
     set(&mut c, "scouting/multicast/enabled", "false");
+    if let Link::Tls { ca_dir, cert } = link {
+        set(
+            &mut c,
+            "transport/link/tls/root_ca_certificate",
+            &json_path(&ca_dir.join("ca.pem")),
+        );
+        if let Some((dir, name)) = cert {
+            // A client presents its certificate only with mTLS enabled.
+            set(&mut c, "transport/link/tls/enable_mtls", "true");
+            set(
+                &mut c,
+                "transport/link/tls/connect_certificate",
+                &json_path(&dir.join(format!("{name}.pem"))),
+            );
+            set(
+                &mut c,
+                "transport/link/tls/connect_private_key",
+                &json_path(&dir.join(format!("{name}-key.pem"))),
+            );
+        }
+    }
     if let Some((user, password)) = creds {
         set(&mut c, "transport/auth/usrpwd/user", &format!("{user:?}"));
         set(
@@ -72,6 +182,12 @@ fn client(port: u16, creds: Option<(&str, &str)>) -> zenoh::Result<zenoh::Sessio
         );
     }
     zenoh::open(c).wait()
+}
+
+/// A client over TLS with the user's own certificate.
+fn client(port: u16, creds: Option<(&str, &str)>) -> zenoh::Result<zenoh::Session> {
+    let user = creds.map_or("operator", |(u, _)| u);
+    client_over(port, tls(user), creds)
 }
 
 fn put(s: &zenoh::Session, key: &str, v: u8) {
@@ -205,4 +321,102 @@ fn an_authenticated_user_cannot_put_where_its_policy_does_not_allow() {
     let after = subs.received();
     assert_eq!(after[0], before[0], "monitor's command put");
     assert_eq!(after[1], before[1], "monitor's stack put");
+}
+
+#[test]
+fn only_mutual_tls_with_the_routers_ca_connects() {
+    let port = free_port();
+    let router = secure_router(port);
+    let subs = Subs::on(&router);
+    let op = Some(("operator", "operator-example-password"));
+    let c = certs();
+
+    assert!(
+        client_over(port, Link::Tcp, op).is_err(),
+        "a plain TCP client connected to the TLS router"
+    );
+    let untrusted_router = Link::Tls {
+        ca_dir: &c.foreign,
+        cert: Some((&c.foreign, "operator")),
+    };
+    assert!(
+        client_over(port, untrusted_router, op).is_err(),
+        "a client trusting another CA accepted the router's certificate"
+    );
+    let no_cert = Link::Tls {
+        ca_dir: &c.ours,
+        cert: None,
+    };
+    assert!(
+        client_over(port, no_cert, op).is_err(),
+        "a client without a certificate connected (mutual TLS is required)"
+    );
+    let foreign_cert = Link::Tls {
+        ca_dir: &c.ours,
+        cert: Some((&c.foreign, "operator")),
+    };
+    assert!(
+        client_over(port, foreign_cert, op).is_err(),
+        "a client certificate signed by another CA was accepted"
+    );
+
+    let ok = client_over(port, tls("operator"), op).expect("operator over mutual TLS");
+    put_until_received(&ok, COMMAND, &subs.command);
+}
+
+#[test]
+fn a_password_with_another_users_certificate_grants_nothing() {
+    let port = free_port();
+    let router = secure_router(port);
+    let subs = Subs::on(&router);
+
+    // The skin board's certificate with the operator's password: the ACL
+    // subjects bind each user name to its certificate's common name.
+    let stolen = client_over(
+        port,
+        tls("skin"),
+        Some(("operator", "operator-example-password")),
+    );
+    // A certificate the CA signed for a name no subject has, with a valid
+    // password: authenticated, but no policy applies (default deny).
+    let intruder = client_over(
+        port,
+        tls("intruder"),
+        Some(("skin", "skin-example-password")),
+    );
+    let sensors = ZSubscriber::open(&router, SENSORS, MAX_LEN).expect("subscriber");
+    let honest = client(port, Some(("skin", "skin-example-password"))).expect("skin");
+    put_until_received(&honest, SKIN, &subs.skin);
+    let [cmd, stack, _] = subs.received();
+    let mut sent = 0;
+    for s in [stolen.ok(), intruder.ok()].into_iter().flatten() {
+        for _ in 0..10 {
+            put(&s, COMMAND, 7);
+            put(&s, STACK, 7);
+            put(&s, SENSORS, 7);
+            sent += 1;
+        }
+    }
+    // A fully denied session has no allowed message to order a marker
+    // after, so absence is observed over a window (no speed is asserted):
+    // loopback delivers an allowed put in well under a millisecond.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    put_until_received(&honest, SKIN, &subs.skin);
+    let [cmd2, stack2, _] = subs.received();
+    eprintln!("{sent} denied put rounds from mismatched sessions that connected");
+    assert_eq!(
+        cmd2, cmd,
+        "a command put with a mismatched certificate arrived"
+    );
+    assert_eq!(
+        stack2, stack,
+        "a stack put with a mismatched certificate arrived"
+    );
+    assert_eq!(
+        sensors.stats().received,
+        0,
+        "a sensor put with a mismatched certificate arrived"
+    );
+    // The key is writable at all: the honest skin board's put arrives.
+    put_until_received(&honest, SENSORS, &sensors);
 }

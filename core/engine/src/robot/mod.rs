@@ -17,7 +17,9 @@ mod tests;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-pub use model::{JointKind, JointLimits, RobotError, RobotModel};
+#[cfg(test)]
+use model::guard_xml;
+pub use model::{JointKind, JointLimits, RobotError, RobotModel, URDF_MAX_BYTES};
 
 /// A collision capsule rigidly attached to a link: the segment `a`–`b` (link
 /// frame, metres) swept by a sphere of `radius`.

@@ -141,6 +141,18 @@ const STRING_SOURCE: &str = "<string>";
 impl RobotModel {
     /// Reads the URDF file at `path` and extracts the chain from link `base` to link `tip`.
     pub fn from_urdf_file(path: &Path, base: &str, tip: &str) -> Result<RobotModel, RobotError> {
+        // Checked before reading: a huge file is refused without loading it.
+        if let Ok(m) = std::fs::metadata(path)
+            && m.len() > URDF_MAX_BYTES as u64
+        {
+            return Err(RobotError::Parse {
+                path: path.display().to_string(),
+                message: format!(
+                    "{} bytes, more than the {URDF_MAX_BYTES} a URDF may have",
+                    m.len()
+                ),
+            });
+        }
         let xml = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
             path: path.to_path_buf(),
             source,
@@ -246,7 +258,94 @@ fn pose_is_finite(pose: &urdf_rs::Pose) -> bool {
         .all(|v| v.is_finite())
 }
 
+/// Largest URDF accepted, bytes (the Panda's is 12 kB; meshes are separate
+/// files this loader never reads).
+pub const URDF_MAX_BYTES: usize = 16 << 20;
+/// Most attributes one URDF element may carry (URDF's widest, `<inertia>`,
+/// has 6).
+const URDF_MAX_ATTRIBUTES: usize = 64;
+/// Most namespace declarations a URDF may carry.
+const URDF_MAX_NAMESPACES: usize = 16;
+
+/// Refuses XML shaped to exhaust the parser before it runs: quick-xml
+/// 0.39 (all urdf-rs releases use it) checks duplicate attributes in time
+/// quadratic in their number (RUSTSEC-2026-0194) and keeps every namespace
+/// declaration (RUSTSEC-2026-0195). One linear pass; the message names
+/// line and column.
+pub(super) fn guard_xml(xml: &str, src: &str) -> Result<(), RobotError> {
+    let refuse = |line: usize, col: usize, what: String| RobotError::Parse {
+        path: src.to_string(),
+        message: format!("{line}:{col}: {what}"),
+    };
+    if xml.len() > URDF_MAX_BYTES {
+        return Err(refuse(
+            1,
+            1,
+            format!(
+                "{} bytes, more than the {URDF_MAX_BYTES} a URDF may have",
+                xml.len()
+            ),
+        ));
+    }
+    let (mut line, mut col) = (1usize, 0usize);
+    let mut in_tag = false;
+    let mut quote = None::<u8>;
+    let mut attributes = 0usize;
+    let mut tag_at = (1, 1);
+    let mut namespaces = 0usize;
+    let mut name_start = 0usize;
+    let bytes = xml.as_bytes();
+    for (i, &b) in bytes.iter().enumerate() {
+        if b == b'\n' {
+            line += 1;
+            col = 0;
+        } else {
+            col += 1;
+        }
+        if let Some(q) = quote {
+            if b == q {
+                quote = None;
+            }
+            continue;
+        }
+        match b {
+            b'<' if !in_tag => {
+                in_tag = true;
+                attributes = 0;
+                tag_at = (line, col);
+            }
+            b'>' if in_tag => in_tag = false,
+            b'"' | b'\'' if in_tag => quote = Some(b),
+            b' ' | b'\t' | b'\n' | b'\r' if in_tag => name_start = i + 1,
+            b'=' if in_tag => {
+                attributes += 1;
+                if attributes > URDF_MAX_ATTRIBUTES {
+                    return Err(refuse(
+                        tag_at.0,
+                        tag_at.1,
+                        format!("an element with more than {URDF_MAX_ATTRIBUTES} attributes"),
+                    ));
+                }
+                let name = xml[name_start..i].trim();
+                if name == "xmlns" || name.starts_with("xmlns:") {
+                    namespaces += 1;
+                    if namespaces > URDF_MAX_NAMESPACES {
+                        return Err(refuse(
+                            line,
+                            col,
+                            format!("more than {URDF_MAX_NAMESPACES} namespace declarations"),
+                        ));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 fn build(xml: &str, src: &str, base: &str, tip: &str) -> Result<RobotModel, RobotError> {
+    guard_xml(xml, src)?;
     let robot = urdf_rs::read_from_string(xml).map_err(|e| RobotError::Parse {
         path: src.to_string(),
         message: e.to_string(),

@@ -488,3 +488,52 @@ fn errors_name_the_problem() {
     let e = RobotModel::from_urdf_str(&undeclared, "base", "tool").unwrap_err();
     assert!(e.to_string().contains("wheeel"), "{e}");
 }
+
+/// RUSTSEC-2026-0194/0195 (quick-xml 0.39 under urdf-rs): XML shaped to
+/// exhaust the parser is refused by a linear pre-scan, with line and column,
+/// before quick-xml sees it; the shipped robots pass it.
+#[test]
+fn xml_shaped_to_exhaust_the_parser_is_refused_first() {
+    let attrs: String = (0..20_000).map(|i| format!(" a{i}=\"1\"")).collect();
+    let wide = format!("<robot name=\"r\">\n  <link name=\"l\"{attrs}/>\n</robot>");
+    let e = RobotModel::from_urdf_str(&wide, "l", "l")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("2:3") && e.contains("more than 64 attributes"),
+        "{e}"
+    );
+
+    let ns: String = (0..100)
+        .map(|i| format!(" xmlns:n{i}=\"urn:{i}\""))
+        .collect();
+    let spaced = format!("<robot name=\"r\"{ns}><link name=\"l\"/></robot>");
+    let e = RobotModel::from_urdf_str(&spaced, "l", "l")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("namespace declarations"), "{e}");
+
+    // Quoted '=' and '>' are values, not attributes or tag ends.
+    let quoted = format!(
+        "<robot name=\"a=b>c\"><link name=\"l\"{}/></robot>",
+        (0..60)
+            .map(|i| format!(" a{i}='x=y>z'"))
+            .collect::<String>()
+    );
+    let e = RobotModel::from_urdf_str(&quoted, "l", "l")
+        .err()
+        .map(|e| e.to_string());
+    assert!(!e.as_deref().unwrap_or("").contains("attributes"), "{e:?}");
+
+    let huge = "x".repeat(URDF_MAX_BYTES + 1);
+    let e = RobotModel::from_urdf_str(&huge, "l", "l")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("more than the"), "{e}");
+
+    for urdf in ["panda.urdf", "ur5.urdf"] {
+        let p = panda_path().with_file_name(urdf);
+        let xml = std::fs::read_to_string(&p).unwrap();
+        guard_xml(&xml, urdf).unwrap_or_else(|e| panic!("{urdf}: {e}"));
+    }
+}
