@@ -1,0 +1,184 @@
+//! The zenoh input path beside raw zenoh, same payload, same run: a tactile
+//! frame of 1196 taxels (the shipped Panda skin) as the engine encodes it
+//! (2432 bytes), from publish to the taxels read on the subscriber side.
+//!
+//! - `priostack_publish`: [`Publisher::publish`] of the encoded frame on a
+//!   [`ZPublisher`], then [`InputPort::poll`] + [`InputPort::sample`] until
+//!   the frame is there, as the control cycle does (only the 8-byte sequence
+//!   is bumped between messages, else the port discards it as a duplicate);
+//! - `raw_zenoh`: what a careful user writes with the bare crate: a
+//!   publisher with the same QoS (congestion control Drop, express, priority
+//!   RealTime) `put`s the same bytes; the subscriber callback reads the
+//!   payload's last byte and counts the arrival, the sender spins on the
+//!   count.
+//!
+//! Two peer sessions of this process, connected over TCP on the loopback.
+//! After the group, the bench prints the ratio of the criterion medians
+//! (read from criterion's `estimates.json`).
+//!
+//! `cargo bench -p priostack-zenoh --bench input_path`
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use criterion::Criterion;
+use priostack_engine::cycle::SampleData;
+use priostack_engine::io::{InputPort, Publisher};
+use priostack_engine::wire::{self, AlignedBuf, MsgType, Stamper};
+use priostack_zenoh::{ZPublisher, ZSubscriber, ZenohConfig, open_session};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+const TAXELS: usize = 1196;
+const GROUP: &str = "zenoh_input_path";
+/// Byte offset of `Header::sequence`.
+const SEQUENCE_AT: usize = 16;
+
+fn criterion_dir() -> PathBuf {
+    // Where criterion writes (its own rule, with `cargo metadata` replaced by
+    // the bench executable's location, target/<profile>/deps/<exe>).
+    if let Some(d) = std::env::var_os("CRITERION_HOME") {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("CARGO_TARGET_DIR") {
+        return PathBuf::from(d).join("criterion");
+    }
+    let exe = std::env::current_exe().expect("bench executable");
+    exe.ancestors()
+        .nth(3)
+        .map_or_else(|| PathBuf::from("target"), PathBuf::from)
+        .join("criterion")
+}
+
+fn median_ns(dir: &std::path::Path, function: &str) -> Option<f64> {
+    let p = dir.join(GROUP).join(function).join("new/estimates.json");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()?;
+    v["median"]["point_estimate"].as_f64()
+}
+
+fn benches(c: &mut Criterion) {
+    let pid = std::process::id();
+    let len = wire::tactile_len(TAXELS);
+    let raw: Vec<u16> = (0..TAXELS).map(|i| 10_000 + i as u16).collect();
+    let mut msg = AlignedBuf::with_capacity(len);
+    let n = Stamper::new(7).tactile(msg.spare(), 1, &raw).expect("fits");
+    msg.set_len(n);
+
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("free port")
+        .port();
+    let at = vec![format!("tcp/127.0.0.1:{port}")];
+    let subs = open_session(&ZenohConfig {
+        mode: Some("peer".into()),
+        listen: at.clone(),
+        ..ZenohConfig::default()
+    })
+    .expect("listening session");
+    let pubs = open_session(&ZenohConfig {
+        mode: Some("peer".into()),
+        connect: at,
+        ..ZenohConfig::default()
+    })
+    .expect("connecting session");
+
+    let mut g = c.benchmark_group(GROUP);
+    g.measurement_time(Duration::from_secs(5))
+        .warm_up_time(Duration::from_secs(1))
+        .sample_size(40);
+
+    {
+        let key = format!("priostack/bench/{pid}/port");
+        let sub = ZSubscriber::open(&subs, &key, len).expect("subscriber");
+        let mut p = ZPublisher::open(&pubs, &key, len).expect("publisher");
+        while !p.matched() {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let mut port = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
+        let mut seq = 1u64;
+        g.bench_function("priostack_publish", |b| {
+            b.iter(|| {
+                seq += 1;
+                msg.spare()[SEQUENCE_AT..SEQUENCE_AT + 8].copy_from_slice(&seq.to_le_bytes());
+                p.publish(msg.as_bytes()).expect("publish");
+                // Sequences map one to one (one publisher run, none lost
+                // while waiting for each).
+                loop {
+                    port.poll();
+                    if let Some(x) = port.sample()
+                        && x.sequence == seq
+                        && let SampleData::Tactile(r) = x.data
+                    {
+                        break black_box(r[TAXELS - 1]);
+                    }
+                    std::hint::spin_loop();
+                }
+            })
+        });
+    }
+
+    {
+        let key = format!("priostack/bench/{pid}/raw");
+        let got = Arc::new(AtomicU64::new(0));
+        let g2 = got.clone();
+        let _sub = subs
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                let b = sample.payload().to_bytes();
+                black_box(b[b.len() - 2]);
+                g2.fetch_add(1, Ordering::Release);
+            })
+            .wait()
+            .expect("raw subscriber");
+        let publisher = pubs
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .priority(Priority::RealTime)
+            .wait()
+            .expect("raw publisher");
+        while !publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|s| s.matching())
+        {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let mut sent = 0u64;
+        g.bench_function("raw_zenoh", |b| {
+            b.iter(|| {
+                publisher.put(msg.as_bytes()).wait().expect("put");
+                sent += 1;
+                while got.load(Ordering::Acquire) < sent {
+                    std::hint::spin_loop();
+                }
+            })
+        });
+    }
+    g.finish();
+}
+
+fn main() {
+    let dir = criterion_dir();
+    let mut c = Criterion::default().configure_from_args();
+    benches(&mut c);
+    c.final_summary();
+    match (
+        median_ns(&dir, "priostack_publish"),
+        median_ns(&dir, "raw_zenoh"),
+    ) {
+        (Some(ours), Some(raw)) => println!(
+            "ratio {GROUP}: priostack_publish {:.3} µs / raw_zenoh {:.3} µs = {:.2}× (target ≤ 1.1×)",
+            ours / 1e3,
+            raw / 1e3,
+            ours / raw
+        ),
+        _ => println!(
+            "ratio {GROUP}: no criterion estimates under {}",
+            dir.display()
+        ),
+    }
+}
