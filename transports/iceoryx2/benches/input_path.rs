@@ -12,18 +12,23 @@
 //! - `raw_iceoryx2`: what a careful user writes with the bare crate: loan an
 //!   uninitialised slice, copy the already-encoded bytes in, send; receive on
 //!   a subscriber and read the last byte. Same service settings, same
-//!   publisher allocation and subscriber depth as priostack's ports.
+//!   publisher allocation and subscriber depth as priostack's ports;
+//! - `raw_iceoryx2_latest`: the same, receiving as the port must (drain the
+//!   queue, keep the newest sample): one more, empty, `receive` per message.
 //!
 //! Publisher and subscriber share one process and thread: delivery is a
 //! shared-memory enqueue, so one iteration is the whole path without
-//! scheduler noise. After the group, the bench prints the ratio of the
-//! criterion medians (read from criterion's `estimates.json`).
+//! scheduler noise. After the group, the bench runs the four variants again
+//! in interleaved blocks (load from other jobs then hits all alike) and
+//! prints the ratios of the criterion medians (criterion's
+//! `estimates.json`) and of the interleaved medians, which it writes to
+//! `<criterion>/iceoryx2_input_path/interleaved.json`.
 //!
 //! `cargo bench -p priostack-iceoryx2 --bench input_path`
 
 use std::hint::black_box;
-use std::path::PathBuf;
-use std::time::Duration;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use criterion::Criterion;
 use iceoryx2::prelude::*;
@@ -35,6 +40,13 @@ use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, SERVICE};
 const TAXELS: usize = 1196;
 const DEPTH: usize = 4;
 const GROUP: &str = "iceoryx2_input_path";
+/// priostack's two publish calls, then the two raw baselines.
+const FUNCTIONS: [&str; 4] = [
+    "priostack_publish",
+    "priostack_publish_with",
+    "raw_iceoryx2",
+    "raw_iceoryx2_latest",
+];
 /// Byte offset of `Header::sequence`.
 const SEQUENCE_AT: usize = 16;
 
@@ -54,7 +66,7 @@ fn criterion_dir() -> PathBuf {
         .join("criterion")
 }
 
-fn median_ns(dir: &std::path::Path, function: &str) -> Option<f64> {
+fn median_ns(dir: &Path, function: &str) -> Option<f64> {
     let p = dir.join(GROUP).join(function).join("new/estimates.json");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()?;
     v["median"]["point_estimate"].as_f64()
@@ -82,53 +94,62 @@ fn read_taxels(port: &mut InputPort) -> u64 {
     }
 }
 
-fn benches(c: &mut Criterion) {
+/// Interleaved blocks of each variant, `rounds` times: the median of the
+/// per-block means, so that load from other jobs on the machine hits every
+/// variant alike (criterion measures one function after the other).
+fn interleaved(variants: &mut [(&str, &mut dyn FnMut())], rounds: usize, block: usize) -> Vec<f64> {
+    let mut per: Vec<Vec<f64>> = vec![Vec::with_capacity(rounds); variants.len()];
+    for _ in 0..rounds {
+        for (i, (_, f)) in variants.iter_mut().enumerate() {
+            let t0 = Instant::now();
+            for _ in 0..block {
+                f();
+            }
+            per[i].push(t0.elapsed().as_nanos() as f64 / block as f64);
+        }
+    }
+    per.into_iter()
+        .map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect()
+}
+
+fn benches(c: &mut Criterion, dir: &Path) {
     let pid = std::process::id();
     let len = wire::tactile_len(TAXELS);
     let raw: Vec<u16> = (0..TAXELS).map(|i| 10_000 + i as u16).collect();
     let node = Iox2Node::new(&format!("priostack-bench-{pid}")).expect("node");
 
-    let mut g = c.benchmark_group(GROUP);
-    g.measurement_time(Duration::from_secs(4))
-        .warm_up_time(Duration::from_secs(1))
-        .sample_size(50);
+    let topic = format!("priostack-bench/{pid}/publish");
+    let sub = Iox2Subscriber::open(&node, &topic, len, DEPTH).expect("subscriber");
+    let mut p1 = Iox2Publisher::open(&node, &topic, len).expect("publisher");
+    let mut port1 = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
+    let mut msg1 = encoded(&raw, 1);
+    let mut seq = 1u64;
+    let mut publish = || {
+        seq += 1;
+        msg1.spare()[SEQUENCE_AT..SEQUENCE_AT + 8].copy_from_slice(&seq.to_le_bytes());
+        p1.publish(msg1.as_bytes()).expect("publish");
+        black_box(read_taxels(&mut port1));
+    };
 
-    {
-        let topic = format!("priostack-bench/{pid}/publish");
-        let sub = Iox2Subscriber::open(&node, &topic, len, DEPTH).expect("subscriber");
-        let mut p = Iox2Publisher::open(&node, &topic, len).expect("publisher");
-        let mut port = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
-        let mut msg = encoded(&raw, 1);
-        let mut seq = 1u64;
-        g.bench_function("priostack_publish", |b| {
-            b.iter(|| {
-                seq += 1;
-                msg.spare()[SEQUENCE_AT..SEQUENCE_AT + 8].copy_from_slice(&seq.to_le_bytes());
-                p.publish(msg.as_bytes()).expect("publish");
-                black_box(read_taxels(&mut port))
-            })
-        });
-    }
+    let topic = format!("priostack-bench/{pid}/publish_with");
+    let sub = Iox2Subscriber::open(&node, &topic, len, DEPTH).expect("subscriber");
+    let mut p2 = Iox2Publisher::open(&node, &topic, len).expect("publisher");
+    let mut port2 = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
+    let mut stamper = Stamper::new(7);
+    let mut publish_with = || {
+        p2.publish_with(len, &mut |buf| {
+            stamper.tactile(buf, 1, &raw).expect("fits");
+        })
+        .expect("publish");
+        black_box(read_taxels(&mut port2));
+    };
 
-    {
-        let topic = format!("priostack-bench/{pid}/publish_with");
-        let sub = Iox2Subscriber::open(&node, &topic, len, DEPTH).expect("subscriber");
-        let mut p = Iox2Publisher::open(&node, &topic, len).expect("publisher");
-        let mut port = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
-        let mut s = Stamper::new(7);
-        g.bench_function("priostack_publish_with", |b| {
-            b.iter(|| {
-                p.publish_with(len, &mut |buf| {
-                    s.tactile(buf, 1, &raw).expect("fits");
-                })
-                .expect("publish");
-                black_box(read_taxels(&mut port))
-            })
-        });
-    }
-
-    {
-        let name = ServiceName::new(&format!("priostack-bench/{pid}/raw")).expect("name");
+    let raw_service = |what: &str| {
+        let name = ServiceName::new(&format!("priostack-bench/{pid}/{what}")).expect("name");
         let service = node
             .node()
             .service_builder(&name)
@@ -153,43 +174,109 @@ fn benches(c: &mut Criterion) {
             .buffer_size(DEPTH)
             .create()
             .expect("subscriber");
-        let msg = encoded(&raw, 1);
-        g.bench_function("raw_iceoryx2", |b| {
-            b.iter(|| {
-                let sample = publisher.loan_slice_uninit(len).expect("loan");
-                sample
-                    .write_from_slice(msg.as_bytes())
-                    .send()
-                    .expect("send");
-                loop {
-                    if let Some(r) = subscriber.receive().expect("receive") {
-                        break black_box(u64::from(r.payload()[len - 2]));
-                    }
-                }
-            })
-        });
-    }
+        (service, publisher, subscriber)
+    };
+    let msg = encoded(&raw, 1);
+    let (_s3, pub3, sub3) = raw_service("raw");
+    let mut raw_once = || {
+        let sample = pub3.loan_slice_uninit(len).expect("loan");
+        sample
+            .write_from_slice(msg.as_bytes())
+            .send()
+            .expect("send");
+        loop {
+            if let Some(r) = sub3.receive().expect("receive") {
+                black_box(r.payload()[len - 2]);
+                break;
+            }
+        }
+    };
+    // The same, but receiving like the port must: drain the queue and keep
+    // the newest sample (one more, empty, `receive` per message).
+    let (_s4, pub4, sub4) = raw_service("raw_latest");
+    let mut latest = None;
+    let mut raw_latest = || {
+        let sample = pub4.loan_slice_uninit(len).expect("loan");
+        sample
+            .write_from_slice(msg.as_bytes())
+            .send()
+            .expect("send");
+        loop {
+            let mut new = false;
+            while let Some(r) = sub4.receive().expect("receive") {
+                latest = Some(r);
+                new = true;
+            }
+            if new {
+                let r = latest.as_ref().expect("received");
+                black_box(r.payload()[len - 2]);
+                break;
+            }
+        }
+    };
+
+    let mut g = c.benchmark_group(GROUP);
+    g.measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1))
+        .sample_size(50);
+    g.bench_function(FUNCTIONS[0], |b| b.iter(&mut publish));
+    g.bench_function(FUNCTIONS[1], |b| b.iter(&mut publish_with));
+    g.bench_function(FUNCTIONS[2], |b| b.iter(&mut raw_once));
+    g.bench_function(FUNCTIONS[3], |b| b.iter(&mut raw_latest));
     g.finish();
+
+    let mut variants: [(&str, &mut dyn FnMut()); 4] = [
+        (FUNCTIONS[0], &mut publish),
+        (FUNCTIONS[1], &mut publish_with),
+        (FUNCTIONS[2], &mut raw_once),
+        (FUNCTIONS[3], &mut raw_latest),
+    ];
+    // `cargo test --benches` runs each function once: no timing then.
+    if !std::env::args().any(|a| a == "--test" || a == "--list") {
+        let med = interleaved(&mut variants, 201, 2000);
+        report(dir, &med);
+    }
+}
+
+/// Print the ratios (criterion medians, and the interleaved medians) and
+/// write the interleaved ones next to criterion's estimates for
+/// `scripts/perf_report.py`.
+fn report(dir: &Path, interleaved: &[f64]) {
+    let crit: Vec<Option<f64>> = FUNCTIONS.iter().map(|f| median_ns(dir, f)).collect();
+    for (i, f) in FUNCTIONS.iter().enumerate().take(2) {
+        for base in [2, 3] {
+            let c = match (crit[i], crit[base]) {
+                (Some(a), Some(b)) => {
+                    format!("{:.3} µs / {:.3} µs = {:.2}×", a / 1e3, b / 1e3, a / b)
+                }
+                _ => "no criterion estimates".to_owned(),
+            };
+            println!(
+                "ratio {GROUP}: {f} / {}: criterion medians {c}; interleaved medians {:.3} µs / {:.3} µs = {:.2}× (target ≤ 1.2× raw)",
+                FUNCTIONS[base],
+                interleaved[i] / 1e3,
+                interleaved[base] / 1e3,
+                interleaved[i] / interleaved[base],
+            );
+        }
+    }
+    let fields: Vec<String> = FUNCTIONS
+        .iter()
+        .zip(interleaved)
+        .map(|(f, ns)| format!("\"{f}\": {ns:.1}"))
+        .collect();
+    let out = dir.join(GROUP).join("interleaved.json");
+    let json = format!("{{\"median_ns\": {{{}}}}}\n", fields.join(", "));
+    if let Err(e) =
+        std::fs::create_dir_all(dir.join(GROUP)).and_then(|()| std::fs::write(&out, json))
+    {
+        println!("cannot write {}: {e}", out.display());
+    }
 }
 
 fn main() {
     let dir = criterion_dir();
     let mut c = Criterion::default().configure_from_args();
-    benches(&mut c);
+    benches(&mut c, &dir);
     c.final_summary();
-    let base = median_ns(&dir, "raw_iceoryx2");
-    for f in ["priostack_publish", "priostack_publish_with"] {
-        match (median_ns(&dir, f), base) {
-            (Some(ours), Some(raw)) => println!(
-                "ratio {GROUP}: {f} {:.3} µs / raw_iceoryx2 {:.3} µs = {:.2}× (target ≤ 1.2×)",
-                ours / 1e3,
-                raw / 1e3,
-                ours / raw
-            ),
-            _ => println!(
-                "ratio {GROUP}: {f}: no criterion estimates under {}",
-                dir.display()
-            ),
-        }
-    }
 }
