@@ -2,9 +2,11 @@
 //! opening the topic again removes them, so the topic keeps working and the
 //! dead publisher's slot is free again.
 
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
 use priostack_engine::io::{InputPort, Publisher};
 use priostack_engine::wire::{self, MsgType, Stamper};
-use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, SERVICE};
+use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, SERVICE, Svc};
 use priostack_transport_conformance::wait_until;
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -60,12 +62,32 @@ fn killed_publisher_is_cleaned_up() {
     }));
     assert_eq!(wire::header(port.peek().unwrap()).unwrap().publisher, 1);
 
+    let child_name = format!("priostack-child-{}", child.id());
     child.kill().expect("SIGKILL child");
     child.wait().expect("reap child");
 
     // The child's node is dead now; removing it frees its publisher slot.
+    // Any other process opening an iceoryx2 port (a test running beside this
+    // one) cleans dead nodes too and may have got there first: then the
+    // child's node must be gone from the list.
     let cleaned = node.cleanup_dead_nodes();
-    assert!(cleaned.cleanups >= 1, "{cleaned:?}");
+    let mut child_left = false;
+    Node::<Svc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = &state
+            && view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == child_name)
+        {
+            child_left = true;
+        }
+        CallbackProgression::Continue
+    })
+    .expect("list nodes");
+    assert!(
+        cleaned.cleanups >= 1 || !child_left,
+        "{cleaned:?}, dead child node still listed: {child_left}"
+    );
     // All slots are usable again: the killed one would otherwise block one.
     let mut pubs: Vec<Iox2Publisher> = (0..SERVICE.max_publishers)
         .map(|i| {
