@@ -13,16 +13,18 @@
 //!   count.
 //!
 //! Two peer sessions of this process, connected over TCP on the loopback.
-//! After the group, the bench prints the ratio of the criterion medians
-//! (read from criterion's `estimates.json`).
+//! After the group, the bench runs both again in interleaved blocks (load
+//! from other jobs then hits both alike) and prints the ratio of the
+//! criterion medians (criterion's `estimates.json`) and of the interleaved
+//! medians, which it writes to `<criterion>/zenoh_input_path/interleaved.json`.
 //!
 //! `cargo bench -p priostack-zenoh --bench input_path`
 
 use std::hint::black_box;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use criterion::Criterion;
 use priostack_engine::cycle::SampleData;
@@ -34,6 +36,7 @@ use zenoh::qos::{CongestionControl, Priority};
 
 const TAXELS: usize = 1196;
 const GROUP: &str = "zenoh_input_path";
+const FUNCTIONS: [&str; 2] = ["priostack_publish", "raw_zenoh"];
 /// Byte offset of `Header::sequence`.
 const SEQUENCE_AT: usize = 16;
 
@@ -53,13 +56,13 @@ fn criterion_dir() -> PathBuf {
         .join("criterion")
 }
 
-fn median_ns(dir: &std::path::Path, function: &str) -> Option<f64> {
+fn median_ns(dir: &Path, function: &str) -> Option<f64> {
     let p = dir.join(GROUP).join(function).join("new/estimates.json");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()?;
     v["median"]["point_estimate"].as_f64()
 }
 
-fn benches(c: &mut Criterion) {
+fn benches(c: &mut Criterion, dir: &Path) {
     let pid = std::process::id();
     let len = wire::tactile_len(TAXELS);
     let raw: Vec<u16> = (0..TAXELS).map(|i| 10_000 + i as u16).collect();
@@ -85,100 +88,137 @@ fn benches(c: &mut Criterion) {
     })
     .expect("connecting session");
 
+    let key = format!("priostack/bench/{pid}/port");
+    let sub = ZSubscriber::open(&subs, &key, len).expect("subscriber");
+    let mut p = ZPublisher::open(&pubs, &key, len).expect("publisher");
+    while !p.matched() {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut port = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
+    let mut seq = 1u64;
+    let mut ours_msg = msg.clone();
+    let mut ours = || {
+        seq += 1;
+        ours_msg.spare()[SEQUENCE_AT..SEQUENCE_AT + 8].copy_from_slice(&seq.to_le_bytes());
+        p.publish(ours_msg.as_bytes()).expect("publish");
+        // Sequences map one to one (one publisher run, none lost while
+        // waiting for each).
+        loop {
+            port.poll();
+            if let Some(x) = port.sample()
+                && x.sequence == seq
+                && let SampleData::Tactile(r) = x.data
+            {
+                black_box(r[TAXELS - 1]);
+                break;
+            }
+            std::hint::spin_loop();
+        }
+    };
+
+    let key = format!("priostack/bench/{pid}/raw");
+    let got = Arc::new(AtomicU64::new(0));
+    let g2 = got.clone();
+    let _sub = subs
+        .declare_subscriber(key.clone())
+        .callback(move |sample| {
+            let b = sample.payload().to_bytes();
+            black_box(b[b.len() - 2]);
+            g2.fetch_add(1, Ordering::Release);
+        })
+        .wait()
+        .expect("raw subscriber");
+    let publisher = pubs
+        .declare_publisher(key)
+        .congestion_control(CongestionControl::Drop)
+        .express(true)
+        .priority(Priority::RealTime)
+        .wait()
+        .expect("raw publisher");
+    while !publisher
+        .matching_status()
+        .wait()
+        .is_ok_and(|s| s.matching())
+    {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut sent = 0u64;
+    let mut raw_put = || {
+        publisher.put(msg.as_bytes()).wait().expect("put");
+        sent += 1;
+        while got.load(Ordering::Acquire) < sent {
+            std::hint::spin_loop();
+        }
+    };
+
     let mut g = c.benchmark_group(GROUP);
     g.measurement_time(Duration::from_secs(5))
         .warm_up_time(Duration::from_secs(1))
         .sample_size(40);
-
-    {
-        let key = format!("priostack/bench/{pid}/port");
-        let sub = ZSubscriber::open(&subs, &key, len).expect("subscriber");
-        let mut p = ZPublisher::open(&pubs, &key, len).expect("publisher");
-        while !p.matched() {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let mut port = InputPort::new(Box::new(sub), MsgType::Tactile, 0);
-        let mut seq = 1u64;
-        g.bench_function("priostack_publish", |b| {
-            b.iter(|| {
-                seq += 1;
-                msg.spare()[SEQUENCE_AT..SEQUENCE_AT + 8].copy_from_slice(&seq.to_le_bytes());
-                p.publish(msg.as_bytes()).expect("publish");
-                // Sequences map one to one (one publisher run, none lost
-                // while waiting for each).
-                loop {
-                    port.poll();
-                    if let Some(x) = port.sample()
-                        && x.sequence == seq
-                        && let SampleData::Tactile(r) = x.data
-                    {
-                        break black_box(r[TAXELS - 1]);
-                    }
-                    std::hint::spin_loop();
-                }
-            })
-        });
-    }
-
-    {
-        let key = format!("priostack/bench/{pid}/raw");
-        let got = Arc::new(AtomicU64::new(0));
-        let g2 = got.clone();
-        let _sub = subs
-            .declare_subscriber(key.clone())
-            .callback(move |sample| {
-                let b = sample.payload().to_bytes();
-                black_box(b[b.len() - 2]);
-                g2.fetch_add(1, Ordering::Release);
-            })
-            .wait()
-            .expect("raw subscriber");
-        let publisher = pubs
-            .declare_publisher(key)
-            .congestion_control(CongestionControl::Drop)
-            .express(true)
-            .priority(Priority::RealTime)
-            .wait()
-            .expect("raw publisher");
-        while !publisher
-            .matching_status()
-            .wait()
-            .is_ok_and(|s| s.matching())
-        {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let mut sent = 0u64;
-        g.bench_function("raw_zenoh", |b| {
-            b.iter(|| {
-                publisher.put(msg.as_bytes()).wait().expect("put");
-                sent += 1;
-                while got.load(Ordering::Acquire) < sent {
-                    std::hint::spin_loop();
-                }
-            })
-        });
-    }
+    g.bench_function(FUNCTIONS[0], |b| b.iter(&mut ours));
+    g.bench_function(FUNCTIONS[1], |b| b.iter(&mut raw_put));
     g.finish();
+
+    // `cargo test --benches` runs each function once: no timing then.
+    if std::env::args().any(|a| a == "--test" || a == "--list") {
+        return;
+    }
+    // Interleaved blocks, so that load from other jobs hits both alike
+    // (criterion measures one function after the other).
+    let mut per = [Vec::new(), Vec::new()];
+    for _ in 0..41 {
+        for (i, f) in [&mut ours as &mut dyn FnMut(), &mut raw_put]
+            .into_iter()
+            .enumerate()
+        {
+            let t0 = Instant::now();
+            for _ in 0..200 {
+                f();
+            }
+            per[i].push(t0.elapsed().as_nanos() as f64 / 200.0);
+        }
+    }
+    let med: Vec<f64> = per
+        .into_iter()
+        .map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    report(dir, &med);
+}
+
+/// Print the ratio (criterion medians, and the interleaved medians) and
+/// write the interleaved ones next to criterion's estimates for
+/// `scripts/perf_report.py`.
+fn report(dir: &Path, interleaved: &[f64]) {
+    let c = match (median_ns(dir, FUNCTIONS[0]), median_ns(dir, FUNCTIONS[1])) {
+        (Some(a), Some(b)) => format!("{:.3} µs / {:.3} µs = {:.2}×", a / 1e3, b / 1e3, a / b),
+        _ => "no criterion estimates".to_owned(),
+    };
+    println!(
+        "ratio {GROUP}: {} / {}: criterion medians {c}; interleaved medians {:.3} µs / {:.3} µs = {:.2}× (target ≤ 1.1× raw)",
+        FUNCTIONS[0],
+        FUNCTIONS[1],
+        interleaved[0] / 1e3,
+        interleaved[1] / 1e3,
+        interleaved[0] / interleaved[1],
+    );
+    let out = dir.join(GROUP).join("interleaved.json");
+    let json = format!(
+        "{{\"median_ns\": {{\"{}\": {:.1}, \"{}\": {:.1}}}}}\n",
+        FUNCTIONS[0], interleaved[0], FUNCTIONS[1], interleaved[1]
+    );
+    if let Err(e) =
+        std::fs::create_dir_all(dir.join(GROUP)).and_then(|()| std::fs::write(&out, json))
+    {
+        println!("cannot write {}: {e}", out.display());
+    }
 }
 
 fn main() {
     let dir = criterion_dir();
     let mut c = Criterion::default().configure_from_args();
-    benches(&mut c);
+    benches(&mut c, &dir);
     c.final_summary();
-    match (
-        median_ns(&dir, "priostack_publish"),
-        median_ns(&dir, "raw_zenoh"),
-    ) {
-        (Some(ours), Some(raw)) => println!(
-            "ratio {GROUP}: priostack_publish {:.3} µs / raw_zenoh {:.3} µs = {:.2}× (target ≤ 1.1×)",
-            ours / 1e3,
-            raw / 1e3,
-            ours / raw
-        ),
-        _ => println!(
-            "ratio {GROUP}: no criterion estimates under {}",
-            dir.display()
-        ),
-    }
 }
