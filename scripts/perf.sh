@@ -47,6 +47,7 @@ if want run; then
     # The simulated robot in the background, the controller for 60 s at the
     # stack's 1 kHz, both over iceoryx2 (the stack's transport).
     rm -f "$out/run-60s.json"
+    cp /proc/loadavg "$out/run-60s.loadavg" 2>/dev/null || true
     "$target/release/priostack" sim-robot --stack configs/stacks/proxy_tact.toml \
         --transport iceoryx2 --seconds 120 >"$out/sim-robot.log" 2>&1 &
     robot=$!
@@ -56,7 +57,7 @@ if want run; then
     kill "$robot" 2>/dev/null || true
     wait "$robot" 2>/dev/null || true
     trap - EXIT
-    report_args+=(--run "$out/run-60s.json")
+    report_args+=(--run "$out/run-60s.json" --run-load "$out/run-60s.loadavg")
 fi
 if want engine; then
     report_args+=(--engine-log "$out/bench-engine.log")

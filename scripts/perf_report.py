@@ -89,7 +89,7 @@ def main():
     ap.add_argument("--bench")
     ap.add_argument("--engine-log")
     ap.add_argument("--run", help="`priostack run --json` of the 60 s run against sim-robot")
-    ap.add_argument("--run-log", help="its stdout, for the rate line")
+    ap.add_argument("--run-load", help="/proc/loadavg read just before the run")
     ap.add_argument("--keep", help="previous PERFORMANCE.md: sections without input in this run are kept from it")
     ap.add_argument("--keep-date", default="an earlier run", help="when the kept sections were measured")
     ap.add_argument("--date", default="", help="date of this run")
@@ -314,7 +314,10 @@ def main():
         w(f"`priostack sim-robot --transport iceoryx2` in the background and `priostack run configs/stacks/proxy_tact.toml "
           f"--seconds 60 --json F` (release), two processes over iceoryx2 shared memory: {run['cycles']} cycles in "
           f"{run['wall_s']:.1f} s wall, status {run['status']}"
-          + (", the task reported done" if run.get("done") else "") + ".\n")
+          + (", the task reported done" if run.get("done") else "") + "."
+          + (f" Load average (1, 5, 15 min) when it started: {' '.join(Path(a.run_load).read_text().split()[:3])} "
+             f"on {os.cpu_count()} CPUs (other jobs on the machine share the cores with both processes)."
+             if a.run_load and Path(a.run_load).is_file() else "") + "\n")
         cu = run["cycle_us"]
         rate = run["cycles"] / run["wall_s"] if run["wall_s"] else float("nan")
         w("| cycles | achieved rate | cycle time p50 | p99 | max | deadline misses (started > 1 period late) | stale cycles | refused samples |\n"
