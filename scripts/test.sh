@@ -11,5 +11,11 @@ fi
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
 cargo test --workspace --doc --locked
-# Last, so its summary closes the output.
-cargo nextest run --workspace --locked --no-fail-fast
+# Every unit, integration and fault test; then the real-time end-to-end
+# runs (1 kHz controllers as separate processes) on an otherwise idle
+# machine, so that the rest of the suite does not compete with them for the
+# cores. Both always run; the script fails if either did.
+status=0
+cargo nextest run --workspace --locked --no-fail-fast -E 'not binary(e2e)' || status=$?
+cargo nextest run --workspace --locked --no-fail-fast -E 'binary(e2e)' || status=$?
+exit "$status"

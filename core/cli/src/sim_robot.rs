@@ -48,6 +48,10 @@ pub struct SimRobotArgs {
     /// Exit when commands stop for this long after having arrived.
     #[arg(long)]
     pub exit_after_idle: Option<f64>,
+    /// Run the simulation thread under SCHED_FIFO at this priority (1-99;
+    /// Linux, needs CAP_SYS_NICE or an rtprio limit).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -143,6 +147,9 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
     let mut last_cmd: Option<(u32, u64)> = None;
     let mut last_cmd_at: Option<Instant> = None;
     let mut commands = 0u64;
+    if let Some(p) = args.rt_priority {
+        crate::realtime::enter(p)?;
+    }
     let mut pacer = Pacer::new(stack.robot.rate_hz, Duration::from_micros(100));
     let started = Instant::now();
     println!(
@@ -154,8 +161,10 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         args.start,
         state_in.topic
     );
+    let mut longest = Duration::ZERO;
     loop {
         pacer.wait();
+        let step_started = Instant::now();
         if cmd_sub.poll()?
             && let Some(bytes) = cmd_sub.current()
         {
@@ -201,6 +210,7 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
             )?;
             p.publish(&buf.spare()[..n])?;
         }
+        longest = longest.max(step_started.elapsed());
         let elapsed = started.elapsed().as_secs_f64();
         if args.seconds.is_some_and(|s| elapsed >= s) {
             break;
@@ -212,10 +222,11 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         }
     }
     println!(
-        "sim-robot: {:.1} s simulated, {commands} commands applied, {} command timeouts, {} overruns",
+        "sim-robot: {:.1} s simulated, {commands} commands applied, {} command timeouts, {} overruns, longest step {:.2} ms",
         sim.time(),
         watchdog.timeouts(),
-        pacer.overruns()
+        pacer.overruns(),
+        longest.as_secs_f64() * 1e3
     );
     Ok(())
 }

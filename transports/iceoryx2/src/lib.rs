@@ -10,8 +10,9 @@
 //! - [`Iox2Subscriber`] keeps the newest iceoryx2 sample loaned:
 //!   [`Subscriber::current`] returns the sample's payload, i.e. the bytes in
 //!   shared memory, never a copy;
-//! - [`Iox2Publisher`] loans a slice without zero-filling it, lets the caller
-//!   write the message into it (or copies a finished one in) and sends it; its data segment is sized once (`initial_max_slice_len`
+//! - [`Iox2Publisher`] copies a finished message into an uninitialised loan
+//!   (`publish`), or loans a zero-filled slice for the caller to write into
+//!   (`publish_with`), and sends it; its data segment is sized once (`initial_max_slice_len`
 //!   = `max_len`, static allocation) so nothing grows on the hot path;
 //! - opening either removes the resources of dead nodes first, so a topic
 //!   whose publisher was SIGKILLed can be reopened.
@@ -350,28 +351,15 @@ impl Publisher for Iox2Publisher {
                 max: self.max_len,
             });
         }
-        // No zero fill: `fill` writes the message straight into the loaned
-        // shared memory.
+        // `loan_slice` zero-fills so that `fill`, safe code, only ever sees
+        // initialised bytes; `publish` (a finished message, what the runtime
+        // and sim-robot send) skips the fill with one copy into an
+        // uninitialised loan.
         let mut sample = self
             .port
-            .loan_slice_uninit(len)
+            .loan_slice(len)
             .map_err(|e| self.transport_error(e))?;
-        let payload = sample.payload_mut();
-        // SAFETY: `MaybeUninit<u8>` and `u8` have the same layout, so the cast
-        // slice covers exactly the `len` loaned bytes, borrowed mutably once
-        // (through `sample`) for the duration of `fill`. The bytes are
-        // initialised: the data segment is a POSIX shared-memory mapping,
-        // which the kernel zero-fills when it is created, and everything
-        // written into it since is plain bytes (a `[u8]` service, written by
-        // priostack or foreign publishers, possibly in other processes);
-        // iceoryx2 types the loan `MaybeUninit` only because for a general
-        // payload type the previous sample's bytes need not be a valid value,
-        // while every byte is a valid `u8`.
-        let buf = unsafe { &mut *(payload as *mut [std::mem::MaybeUninit<u8>] as *mut [u8]) };
-        fill(buf);
-        // SAFETY: every byte of the payload is initialised (see above, and
-        // `fill` only stored bytes into it).
-        let sample = unsafe { sample.assume_init() };
+        fill(sample.payload_mut());
         sample.send().map_err(|e| self.transport_error(e))?;
         Ok(())
     }
