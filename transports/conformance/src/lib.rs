@@ -10,6 +10,8 @@
 //! Waiting for delivery is a bounded retry loop ([`wait_until`]); nothing
 //! asserts a duration.
 
+pub mod bench;
+
 use priostack_engine::cycle::SampleData;
 use priostack_engine::io::{InputPort, Publisher, SendError, Subscriber};
 use priostack_engine::wire::{self, DecodeError, MsgType, Stamper};

@@ -27,8 +27,8 @@
 //! `cargo bench -p priostack-iceoryx2 --bench input_path`
 
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::time::Duration;
 
 use criterion::Criterion;
 use iceoryx2::prelude::*;
@@ -36,6 +36,7 @@ use priostack_engine::cycle::SampleData;
 use priostack_engine::io::{InputPort, Publisher};
 use priostack_engine::wire::{self, AlignedBuf, MsgType, Stamper};
 use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, SERVICE};
+use priostack_transport_conformance::bench;
 
 const TAXELS: usize = 1196;
 const DEPTH: usize = 4;
@@ -49,28 +50,6 @@ const FUNCTIONS: [&str; 4] = [
 ];
 /// Byte offset of `Header::sequence`.
 const SEQUENCE_AT: usize = 16;
-
-fn criterion_dir() -> PathBuf {
-    // Where criterion writes (its own rule, with `cargo metadata` replaced by
-    // the bench executable's location, target/<profile>/deps/<exe>).
-    if let Some(d) = std::env::var_os("CRITERION_HOME") {
-        return PathBuf::from(d);
-    }
-    if let Some(d) = std::env::var_os("CARGO_TARGET_DIR") {
-        return PathBuf::from(d).join("criterion");
-    }
-    let exe = std::env::current_exe().expect("bench executable");
-    exe.ancestors()
-        .nth(3)
-        .map_or_else(|| PathBuf::from("target"), PathBuf::from)
-        .join("criterion")
-}
-
-fn median_ns(dir: &Path, function: &str) -> Option<f64> {
-    let p = dir.join(GROUP).join(function).join("new/estimates.json");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()?;
-    v["median"]["point_estimate"].as_f64()
-}
 
 fn encoded(raw: &[u16], sequence: u64) -> AlignedBuf {
     let mut msg = AlignedBuf::with_capacity(wire::tactile_len(raw.len()));
@@ -92,28 +71,6 @@ fn read_taxels(port: &mut InputPort) -> u64 {
             return u64::from(r[TAXELS - 1]) + x.sequence;
         }
     }
-}
-
-/// Interleaved blocks of each variant, `rounds` times: the median of the
-/// per-block means, so that load from other jobs on the machine hits every
-/// variant alike (criterion measures one function after the other).
-fn interleaved(variants: &mut [(&str, &mut dyn FnMut())], rounds: usize, block: usize) -> Vec<f64> {
-    let mut per: Vec<Vec<f64>> = vec![Vec::with_capacity(rounds); variants.len()];
-    for _ in 0..rounds {
-        for (i, (_, f)) in variants.iter_mut().enumerate() {
-            let t0 = Instant::now();
-            for _ in 0..block {
-                f();
-            }
-            per[i].push(t0.elapsed().as_nanos() as f64 / block as f64);
-        }
-    }
-    per.into_iter()
-        .map(|mut v| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        })
-        .collect()
 }
 
 fn benches(c: &mut Criterion, dir: &Path) {
@@ -225,57 +182,24 @@ fn benches(c: &mut Criterion, dir: &Path) {
     g.bench_function(FUNCTIONS[3], |b| b.iter(&mut raw_latest));
     g.finish();
 
-    let mut variants: [(&str, &mut dyn FnMut()); 4] = [
-        (FUNCTIONS[0], &mut publish),
-        (FUNCTIONS[1], &mut publish_with),
-        (FUNCTIONS[2], &mut raw_once),
-        (FUNCTIONS[3], &mut raw_latest),
-    ];
-    // `cargo test --benches` runs each function once: no timing then.
-    if !std::env::args().any(|a| a == "--test" || a == "--list") {
-        let med = interleaved(&mut variants, 201, 2000);
-        report(dir, &med);
-    }
-}
-
-/// Print the ratios (criterion medians, and the interleaved medians) and
-/// write the interleaved ones next to criterion's estimates for
-/// `scripts/perf_report.py`.
-fn report(dir: &Path, interleaved: &[f64]) {
-    let crit: Vec<Option<f64>> = FUNCTIONS.iter().map(|f| median_ns(dir, f)).collect();
-    for (i, f) in FUNCTIONS.iter().enumerate().take(2) {
-        for base in [2, 3] {
-            let c = match (crit[i], crit[base]) {
-                (Some(a), Some(b)) => {
-                    format!("{:.3} µs / {:.3} µs = {:.2}×", a / 1e3, b / 1e3, a / b)
-                }
-                _ => "no criterion estimates".to_owned(),
-            };
-            println!(
-                "ratio {GROUP}: {f} / {}: criterion medians {c}; interleaved medians {:.3} µs / {:.3} µs = {:.2}× (target ≤ 1.2× raw)",
-                FUNCTIONS[base],
-                interleaved[i] / 1e3,
-                interleaved[base] / 1e3,
-                interleaved[i] / interleaved[base],
-            );
-        }
-    }
-    let fields: Vec<String> = FUNCTIONS
-        .iter()
-        .zip(interleaved)
-        .map(|(f, ns)| format!("\"{f}\": {ns:.1}"))
-        .collect();
-    let out = dir.join(GROUP).join("interleaved.json");
-    let json = format!("{{\"median_ns\": {{{}}}}}\n", fields.join(", "));
-    if let Err(e) =
-        std::fs::create_dir_all(dir.join(GROUP)).and_then(|()| std::fs::write(&out, json))
-    {
-        println!("cannot write {}: {e}", out.display());
+    if bench::timing_requested() {
+        let med = bench::interleaved(
+            &mut [
+                &mut publish,
+                &mut publish_with,
+                &mut raw_once,
+                &mut raw_latest,
+            ],
+            201,
+            2000,
+        );
+        let pairs = [(0, 2), (0, 3), (1, 2), (1, 3)];
+        bench::report(dir, GROUP, &FUNCTIONS, &med, &pairs, 1.2);
     }
 }
 
 fn main() {
-    let dir = criterion_dir();
+    let dir = bench::criterion_dir();
     let mut c = Criterion::default().configure_from_args();
     benches(&mut c, &dir);
     c.final_summary();

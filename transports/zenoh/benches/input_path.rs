@@ -21,16 +21,17 @@
 //! `cargo bench -p priostack-zenoh --bench input_path`
 
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use criterion::Criterion;
 use priostack_engine::cycle::SampleData;
 use priostack_engine::io::{InputPort, Publisher};
 use priostack_engine::wire::{self, AlignedBuf, MsgType, Stamper};
-use priostack_zenoh::{ZPublisher, ZSubscriber, ZenohConfig, open_session};
+use priostack_transport_conformance::bench;
+use priostack_zenoh::{ZPublisher, ZSubscriber, loopback_pair};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -40,28 +41,6 @@ const FUNCTIONS: [&str; 2] = ["priostack_publish", "raw_zenoh"];
 /// Byte offset of `Header::sequence`.
 const SEQUENCE_AT: usize = 16;
 
-fn criterion_dir() -> PathBuf {
-    // Where criterion writes (its own rule, with `cargo metadata` replaced by
-    // the bench executable's location, target/<profile>/deps/<exe>).
-    if let Some(d) = std::env::var_os("CRITERION_HOME") {
-        return PathBuf::from(d);
-    }
-    if let Some(d) = std::env::var_os("CARGO_TARGET_DIR") {
-        return PathBuf::from(d).join("criterion");
-    }
-    let exe = std::env::current_exe().expect("bench executable");
-    exe.ancestors()
-        .nth(3)
-        .map_or_else(|| PathBuf::from("target"), PathBuf::from)
-        .join("criterion")
-}
-
-fn median_ns(dir: &Path, function: &str) -> Option<f64> {
-    let p = dir.join(GROUP).join(function).join("new/estimates.json");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()?;
-    v["median"]["point_estimate"].as_f64()
-}
-
 fn benches(c: &mut Criterion, dir: &Path) {
     let pid = std::process::id();
     let len = wire::tactile_len(TAXELS);
@@ -70,23 +49,7 @@ fn benches(c: &mut Criterion, dir: &Path) {
     let n = Stamper::new(7).tactile(msg.spare(), 1, &raw).expect("fits");
     msg.set_len(n);
 
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("free port")
-        .port();
-    let at = vec![format!("tcp/127.0.0.1:{port}")];
-    let subs = open_session(&ZenohConfig {
-        mode: Some("peer".into()),
-        listen: at.clone(),
-        ..ZenohConfig::default()
-    })
-    .expect("listening session");
-    let pubs = open_session(&ZenohConfig {
-        mode: Some("peer".into()),
-        connect: at,
-        ..ZenohConfig::default()
-    })
-    .expect("connecting session");
+    let (subs, pubs) = loopback_pair().expect("two sessions on loopback");
 
     let key = format!("priostack/bench/{pid}/port");
     let sub = ZSubscriber::open(&subs, &key, len).expect("subscriber");
@@ -159,65 +122,14 @@ fn benches(c: &mut Criterion, dir: &Path) {
     g.bench_function(FUNCTIONS[1], |b| b.iter(&mut raw_put));
     g.finish();
 
-    // `cargo test --benches` runs each function once: no timing then.
-    if std::env::args().any(|a| a == "--test" || a == "--list") {
-        return;
-    }
-    // Interleaved blocks, so that load from other jobs hits both alike
-    // (criterion measures one function after the other).
-    let mut per = [Vec::new(), Vec::new()];
-    for _ in 0..41 {
-        for (i, f) in [&mut ours as &mut dyn FnMut(), &mut raw_put]
-            .into_iter()
-            .enumerate()
-        {
-            let t0 = Instant::now();
-            for _ in 0..200 {
-                f();
-            }
-            per[i].push(t0.elapsed().as_nanos() as f64 / 200.0);
-        }
-    }
-    let med: Vec<f64> = per
-        .into_iter()
-        .map(|mut v| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        })
-        .collect();
-    report(dir, &med);
-}
-
-/// Print the ratio (criterion medians, and the interleaved medians) and
-/// write the interleaved ones next to criterion's estimates for
-/// `scripts/perf_report.py`.
-fn report(dir: &Path, interleaved: &[f64]) {
-    let c = match (median_ns(dir, FUNCTIONS[0]), median_ns(dir, FUNCTIONS[1])) {
-        (Some(a), Some(b)) => format!("{:.3} µs / {:.3} µs = {:.2}×", a / 1e3, b / 1e3, a / b),
-        _ => "no criterion estimates".to_owned(),
-    };
-    println!(
-        "ratio {GROUP}: {} / {}: criterion medians {c}; interleaved medians {:.3} µs / {:.3} µs = {:.2}× (target ≤ 1.1× raw)",
-        FUNCTIONS[0],
-        FUNCTIONS[1],
-        interleaved[0] / 1e3,
-        interleaved[1] / 1e3,
-        interleaved[0] / interleaved[1],
-    );
-    let out = dir.join(GROUP).join("interleaved.json");
-    let json = format!(
-        "{{\"median_ns\": {{\"{}\": {:.1}, \"{}\": {:.1}}}}}\n",
-        FUNCTIONS[0], interleaved[0], FUNCTIONS[1], interleaved[1]
-    );
-    if let Err(e) =
-        std::fs::create_dir_all(dir.join(GROUP)).and_then(|()| std::fs::write(&out, json))
-    {
-        println!("cannot write {}: {e}", out.display());
+    if bench::timing_requested() {
+        let med = bench::interleaved(&mut [&mut ours, &mut raw_put], 41, 200);
+        bench::report(dir, GROUP, &FUNCTIONS, &med, &[(0, 1)], 1.1);
     }
 }
 
 fn main() {
-    let dir = criterion_dir();
+    let dir = bench::criterion_dir();
     let mut c = Criterion::default().configure_from_args();
     benches(&mut c, &dir);
     c.final_summary();

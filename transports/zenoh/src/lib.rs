@@ -143,6 +143,34 @@ pub fn zenoh_config(cfg: &ZenohConfig) -> Result<zenoh::Config, ZenohError> {
     Ok(z)
 }
 
+/// Two peer sessions of this process connected over TCP on a free loopback
+/// port: the first listens, the second connects (for tests and benches).
+pub fn loopback_pair() -> Result<(zenoh::Session, zenoh::Session), ZenohError> {
+    // The OS picks the port; zenoh reports its own locators only through
+    // its unstable API.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| ZenohError::Open {
+            mode: "peer".into(),
+            listen: vec![],
+            connect: vec![],
+            message: format!("no free loopback port: {e}"),
+        })?;
+    let at = vec![format!("tcp/127.0.0.1:{port}")];
+    let listening = open_session(&ZenohConfig {
+        mode: Some("peer".into()),
+        listen: at.clone(),
+        ..ZenohConfig::default()
+    })?;
+    let connecting = open_session(&ZenohConfig {
+        mode: Some("peer".into()),
+        connect: at,
+        ..ZenohConfig::default()
+    })?;
+    Ok((listening, connecting))
+}
+
 /// Open a zenoh session as `cfg` says (blocking until it is up).
 pub fn open_session(cfg: &ZenohConfig) -> Result<zenoh::Session, ZenohError> {
     let z = zenoh_config(cfg)?;

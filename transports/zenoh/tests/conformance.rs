@@ -4,7 +4,7 @@
 
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_transport_conformance::{TransportUnderTest, conformance_suite};
-use priostack_zenoh::{ZPublisher, ZSubscriber, ZenohConfig, open_session};
+use priostack_zenoh::{ZPublisher, ZSubscriber, loopback_pair};
 use std::time::Duration;
 
 struct Zenoh {
@@ -14,25 +14,7 @@ struct Zenoh {
 
 impl Zenoh {
     fn new() -> Zenoh {
-        // A free loopback port (the OS picks; zenoh reports its own
-        // locators only with the unstable API).
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .expect("free port")
-            .port();
-        let at = vec![format!("tcp/127.0.0.1:{port}")];
-        let subs = open_session(&ZenohConfig {
-            mode: Some("peer".into()),
-            listen: at.clone(),
-            ..ZenohConfig::default()
-        })
-        .expect("listening session");
-        let pubs = open_session(&ZenohConfig {
-            mode: Some("peer".into()),
-            connect: at,
-            ..ZenohConfig::default()
-        })
-        .expect("connecting session");
+        let (subs, pubs) = loopback_pair().expect("two sessions on loopback");
         Zenoh { subs, pubs }
     }
 }
@@ -51,8 +33,9 @@ impl TransportUnderTest for Zenoh {
     }
 
     fn settle(&self) {
-        // Subscriber declarations travel to the publishing peer.
-        std::thread::sleep(Duration::from_millis(300));
+        // Subscriber declarations travel to the publishing peer (300 ms was
+        // once too short with a cold build running beside the suite).
+        std::thread::sleep(Duration::from_millis(1000));
     }
 }
 
