@@ -2,24 +2,10 @@
 //! documented shape with values that are consistent with each other (no
 //! wall-clock thresholds: only orderings and invariants).
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn plugin_dirs() -> String {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    std::env::join_paths([deps, deps.parent().unwrap()])
-        .unwrap()
-        .into_string()
-        .unwrap()
-}
+mod common;
+use common::{plugin_dirs, repo};
 
 #[test]
 fn bench_writes_percentiles_stages_allocations_and_rate() {

@@ -9,29 +9,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
+mod common;
+use common::{plugin_dirs, repo};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("priostack-e2e-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// The directories holding this build's plugin cdylibs (a clean build puts
-/// them in `deps/`, not next to the binary).
-fn plugin_dirs() -> String {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    std::env::join_paths([deps, deps.parent().unwrap()])
-        .unwrap()
-        .into_string()
-        .unwrap()
 }
 
 fn priostack() -> Command {

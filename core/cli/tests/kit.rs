@@ -12,12 +12,8 @@ use priostack_testkit::Conformance;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
+mod common;
+use common::{plugin_dirs_with, repo};
 
 fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
@@ -27,14 +23,6 @@ fn profile_dir() -> PathBuf {
 /// `target/oot`, shared by the out-of-tree builds.
 fn oot_target() -> PathBuf {
     profile_dir().parent().unwrap().join("oot")
-}
-
-fn plugin_dirs(extra: &[&Path]) -> String {
-    let deps = profile_dir().join("deps");
-    let mut dirs: Vec<PathBuf> = extra.iter().map(|p| p.to_path_buf()).collect();
-    dirs.push(deps);
-    dirs.push(profile_dir());
-    std::env::join_paths(dirs).unwrap().into_string().unwrap()
 }
 
 fn priostack(args: &[&str], plugin_path: &str) -> Output {
@@ -112,7 +100,7 @@ fn new_plugin_templates_build_pass_their_tests_and_load() {
     let out = ok(
         &priostack(
             &["check", dir.join("stack.toml").to_str().unwrap()],
-            &plugin_dirs(&[libdir]),
+            &plugin_dirs_with(&[libdir]),
         ),
         "check of the template's stack",
     );
@@ -170,7 +158,7 @@ fn out_of_tree_lab_plugin_builds_and_checks() {
     let out = ok(
         &priostack(
             &["check", "examples/lab_plugin/stack.toml"],
-            &plugin_dirs(&[&libdir]),
+            &plugin_dirs_with(&[&libdir]),
         ),
         "priostack check examples/lab_plugin/stack.toml",
     );
@@ -195,7 +183,7 @@ fn ur5_stack_runs_to_completion_in_sim() {
                 "--out",
                 out_dir.to_str().unwrap(),
             ],
-            &plugin_dirs(&[]),
+            &plugin_dirs_with(&[]),
         ),
         "priostack sim of the UR5 stack",
     );
@@ -225,7 +213,7 @@ fn stacks_of_the_new_plugins_check() {
             &["keepout", "trajectory", "posture"][..],
         ),
     ] {
-        let out = ok(&priostack(&["check", stack], &plugin_dirs(&[])), stack);
+        let out = ok(&priostack(&["check", stack], &plugin_dirs_with(&[])), stack);
         for t in tasks {
             assert!(out.contains(t), "{stack}: {t} missing in\n{out}");
         }
@@ -253,7 +241,7 @@ fn panda_stacks_of_the_new_plugins_run_to_completion_in_sim() {
                     "--out",
                     out_dir.to_str().unwrap(),
                 ],
-                &plugin_dirs(&[]),
+                &plugin_dirs_with(&[]),
             ),
             stack,
         );

@@ -5,21 +5,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn plugin_dirs() -> String {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    std::env::join_paths([deps, deps.parent().unwrap()])
-        .unwrap()
-        .into_string()
-        .unwrap()
-}
+mod common;
+use common::{plugin_dirs, repo};
 
 fn priostack(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_priostack"))
