@@ -58,6 +58,39 @@ pub const PS_FORM_REFERENCE: u32 = 0;
 /// added through the current null-space projector (gradient form, eq. 6).
 pub const PS_FORM_GRADIENT: u32 = 1;
 
+/// The two output forms as a Rust enum: the one type the SDK, the plugin
+/// host and the composer all use for [`PS_FORM_REFERENCE`] and
+/// [`PS_FORM_GRADIENT`] (C code uses the constants).
+/// cbindgen:ignore
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Form {
+    /// A task-space reference `ẋ` (rows values), composed through the
+    /// pseudo-inverse.
+    Reference,
+    /// A joint-space vector `v` (dof values), added through the current
+    /// null-space projector (gradient form, the paper's eq. 6).
+    Gradient,
+}
+
+impl Form {
+    /// The ABI code (`PsTaskShape::form`).
+    pub const fn code(self) -> u32 {
+        match self {
+            Form::Reference => PS_FORM_REFERENCE,
+            Form::Gradient => PS_FORM_GRADIENT,
+        }
+    }
+
+    /// The form of an ABI code, `None` for an unknown one.
+    pub const fn from_code(code: u32) -> Option<Form> {
+        match code {
+            PS_FORM_REFERENCE => Some(Form::Reference),
+            PS_FORM_GRADIENT => Some(Form::Gradient),
+            _ => None,
+        }
+    }
+}
+
 /// Output flag: the task has finished (for example the last waypoint reached).
 pub const PS_FLAG_DONE: u32 = 1;
 /// Output flag: a milestone (for example a waypoint) was reached this cycle.
@@ -508,6 +541,14 @@ mod tests {
             "ABI layout changed: bump ABI_MAJOR (or append-only: ABI_MINOR), set LAYOUT_HASH = {:#018x} and regenerate the C header",
             layout_hash()
         );
+    }
+
+    #[test]
+    fn form_codes_round_trip() {
+        for f in [Form::Reference, Form::Gradient] {
+            assert_eq!(Form::from_code(f.code()), Some(f));
+        }
+        assert_eq!(Form::from_code(7), None);
     }
 
     #[test]

@@ -1,11 +1,12 @@
 //! `priostack bench`: the stack's control cycle timed on simulated inputs.
 //!
-//! The stack runs in lockstep with the built-in simulator (same scene/start
-//! flags as `sim`) as fast as the machine allows, for a fixed amount of
+//! The stack runs in the engine's control loop against the built-in simulator
+//! as an in-memory plant (same scene/start flags as `sim`), one cycle per
+//! simulated joint state, as fast as the machine allows, for a fixed amount of
 //! simulated time so that two runs do the same work. Only the controller's
-//! half of each period ([`Lockstep::control`]: freshness, kinematics,
-//! perception of new frames, plugins, composition, limits) is timed and its
-//! allocations counted; the simulated plant is not.
+//! half of each period (the loop's cycle: ports, freshness, kinematics,
+//! perception of new frames, plugins, composition, limits, publishing) is
+//! timed and its allocations counted; the plant steps in the trigger's wait.
 //!
 //! Reported: cycle time p50/p99/p99.9/max, the p50 of each stage (and of each
 //! task's plugin `update`), allocations per cycle (whole process on glibc,
@@ -16,11 +17,12 @@ use crate::sim::Target;
 use anyhow::{Context, Result, bail};
 use priostack_alloc_count as alloc_count;
 use priostack_engine::config::Stack;
+use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
 use priostack_engine::cycle::{Runtime, Stage, Status};
-use priostack_sim::lockstep::Lockstep;
-use priostack_sim::{Scene, SimConfig};
+use priostack_sim::{Scene, SimConfig, SimPlant};
 use serde_json::{Map, json};
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// Arguments of `priostack bench`.
 #[derive(clap::Args, Debug)]
@@ -61,19 +63,36 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let stack = Stack::load(&t.stack)?;
     let rate = stack.robot.rate_hz;
     let runtime = Runtime::new(stack)?;
-    let scene = Scene::load(&t.scene)?;
     let config = SimConfig {
         seed: t.seed,
         dt: runtime.dt(),
         joint_damping: t.joint_damping,
         ..SimConfig::default()
     };
-    let mut ls = Lockstep::new(runtime, scene, t.start as usize - 1, config)?;
+    let plant = SimPlant::new(
+        &runtime,
+        Scene::load(&t.scene)?,
+        t.start as usize - 1,
+        config,
+    )?;
+    let subs = plant.subscribers(&runtime);
+    let cmd = plant.command_publisher();
+    let mut lp = ControlLoop::new(
+        runtime,
+        subs,
+        cmd,
+        Box::new(OnState::new(Duration::from_secs(5))),
+    )?
+    .with_config(LoopConfig {
+        until_done: false,
+        ..LoopConfig::default()
+    });
     for _ in 0..args.warmup {
-        ls.step()?;
+        let tick = lp.wait()?;
+        lp.cycle(tick)?;
     }
     let cycles = (args.seconds * rate).round().max(1.0) as usize;
-    let tasks: Vec<String> = ls.runtime.task_names().map(str::to_owned).collect();
+    let tasks: Vec<String> = lp.runtime().task_names().map(str::to_owned).collect();
     // Everything the loop records is allocated here, so counting sees only the cycle.
     let mut cycle_ns = Vec::with_capacity(cycles);
     let mut stage_ns: Vec<[u64; Stage::COUNT]> = Vec::with_capacity(cycles);
@@ -82,30 +101,45 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let mut allocations = 0u64;
     let mut last_seq = (None, None);
     for _ in 0..cycles {
-        let (r, allocs) = alloc_count::counted_process(|| ls.control());
+        // The plant steps in the trigger's wait: only the cycle is counted.
+        let tick = lp.wait()?;
+        let (r, allocs) = alloc_count::counted_process(|| lp.cycle(tick));
         r?;
         allocations += allocs;
-        let rt = &ls.runtime;
-        cycle_ns.push(rt.last_cycle_ns());
+        let rt = lp.runtime();
+        cycle_ns.push(lp.stats().last_cycle_ns);
         let s = rt.stage_ns().0;
         stage_ns.push(s);
         for (i, v) in task_ns.iter_mut().enumerate() {
             v.push(rt.task_ns(i));
         }
-        let seq = (
-            ls.sim.tactile().map(|s| s.sequence),
-            ls.sim.tof().map(|s| s.sequence),
-        );
+        let seq = plant.with_sim(|sim| {
+            (
+                sim.tactile().map(|s| s.sequence),
+                sim.tof().map(|s| s.sequence),
+            )
+        });
         if seq != last_seq {
             frame_perception_ns.push(s[Stage::Perception as usize]);
             last_seq = seq;
         }
-        ls.actuate();
-        if ls.runtime.status() != Status::Running {
+        if rt.status() != Status::Running {
             break;
         }
     }
-    let rt = &ls.runtime;
+    let ages: Map<String, serde_json::Value> = lp
+        .runtime()
+        .input_names()
+        .zip(&lp.stats().ages)
+        .map(|(n, a)| {
+            let a = a.summary();
+            (
+                n.to_owned(),
+                json!({"p50": a.p50_ms, "p99": a.p99_ms, "max": a.max_ms}),
+            )
+        })
+        .collect();
+    let rt = lp.runtime();
     if rt.status() != Status::Running {
         let why = rt
             .stop_reason()
@@ -154,6 +188,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         "allocations": allocations,
         "allocations_counted": if alloc_count::SUPPORTED { "process (libc malloc interposed, plugins included)" } else { "none (not glibc)" },
         "perception_on_new_frame_us": {"p50": perception_frames, "frames": frames},
+        "sample_age_ms": ages,
         "stack": t.stack.display().to_string(),
     });
 

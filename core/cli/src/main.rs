@@ -15,6 +15,7 @@ mod realtime;
 mod replay;
 mod robot;
 mod run;
+mod signals;
 mod sim;
 mod sim_robot;
 mod wiring;

@@ -23,7 +23,7 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
 /// Sees every state message the server publishes (the recorder's tap).
-pub type StateTap = Box<dyn FnMut(&Value) + Send>;
+pub type StateTap = priostack_record::MonitorTap;
 
 /// A running monitoring server; stops when dropped.
 pub struct MonitorServer {

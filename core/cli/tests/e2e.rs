@@ -81,12 +81,21 @@ fn stack_variant(dir: &Path, shipped: &str, prefix: &str, transport: &str) -> Pa
             &format!("transport = \"{transport}\""),
         )
         .replace("\"../", &format!("\"{}/", configs.display()))
-        // The shared 2-core CI VMs stall now and then for ~100 ms (hypervisor
-        // steal: every process freezes, the clocks do not), which a 50 ms
-        // joint-state age limit rightly turns into a safe stop. These tests
-        // are about the transports carrying a whole run; staleness itself is
-        // tested by injection (docs/SAFETY.md, row 8).
-        .replace("max_age_ms = 50.0 ", "max_age_ms = 250.0 ");
+        // Margin for the shared 2-core CI VMs, which stall now and then for
+        // 100-300 ms (hypervisor steal: every process freezes, the clocks do
+        // not), which the shipped 50-250 ms age limits rightly turn into a
+        // safe stop. These tests are about the transports carrying a run, so
+        // every input here tolerates a 1 s stall; staleness itself is tested
+        // by injection in sim time (docs/SAFETY.md, row 8).
+        .replace("max_age_ms = 50.0 ", "max_age_ms = 1000.0 ")
+        .replace("max_age_ms = 200.0 ", "max_age_ms = 1000.0 ")
+        .replace("max_age_ms = 250.0 ", "max_age_ms = 1000.0 ")
+        // A short reach from start 1 and back (about 10 s) instead of the
+        // 195 s pick-and-place: the same tasks, sensors and transports.
+        .replace(
+            "scenes/pick_place.toml#waypoint",
+            "scenes/short_reach.toml#waypoint",
+        );
     let path = dir.join(shipped);
     std::fs::write(&path, text).unwrap();
     path
@@ -157,10 +166,10 @@ fn text(o: &Output) -> String {
     )
 }
 
-/// The pick-and-place from start 1 to completion, sim-robot and run as two
-/// processes, sensors and commands on `transport`, monitoring over zenoh with
-/// the Python client subscribed.
-fn pick_and_place(transport: &str) {
+/// A reach from start 1 and back to completion (the paper's stack on a short
+/// waypoint file), sim-robot and run as two processes, sensors and commands
+/// on `transport`, monitoring over zenoh with the Python client subscribed.
+fn reach_and_back(transport: &str) {
     let py = python();
     let dir = temp_dir(transport);
     let prefix = format!("e2e{}{transport}", std::process::id());
@@ -195,7 +204,7 @@ fn pick_and_place(transport: &str) {
             "--exit-after-idle",
             "3",
             "--seconds",
-            "400",
+            "120",
         ])
         .args(rt_args("20"));
     if transport == "zenoh" {
@@ -217,7 +226,7 @@ fn pick_and_place(transport: &str) {
         .args(["--summary", client_summary.to_str().unwrap()]);
     let client = start(client, "monitor.py");
 
-    let run = run.finish(Duration::from_secs(400));
+    let run = run.finish(Duration::from_secs(120));
     let robot = robot.finish(Duration::from_secs(60));
     let client = client.finish(Duration::from_secs(60));
     assert!(run.status.success(), "run failed\n{}", text(&run));
@@ -234,12 +243,19 @@ fn pick_and_place(transport: &str) {
     assert_eq!(s["status"], "Running", "no safe stop\n{}", text(&run));
     assert_eq!(s["faults"]["task_errors"], 0);
     assert_eq!(s["faults"]["bad_outputs"], 0);
-    // S→A→B→C→S takes about 195 s at the paper's peak speed (Table I).
+    // S→A→S of configs/scenes/short_reach.toml: about 10 s at the paper's
+    // peak speed (waypoints 6 cm apart, 1 s dwell at each).
     let t = s["time_s"].as_f64().unwrap();
     assert!(
-        (150.0..260.0).contains(&t),
+        (5.0..30.0).contains(&t),
         "run took {t} s of controller time"
     );
+    // Every input's sample ages were measured at command time.
+    for input in ["joints", "skin", "tof"] {
+        let a = &s["sample_age_ms"][input];
+        assert!(a["count"].as_u64().unwrap() > 1000, "{input}: {a}");
+        assert!(a["max"].as_f64().unwrap() < 1000.0, "{input}: {a}");
+    }
 
     // The Python client decoded the stack query and the state stream.
     let c: Value = serde_json::from_str(&std::fs::read_to_string(&client_summary).unwrap())
@@ -252,7 +268,7 @@ fn pick_and_place(transport: &str) {
     );
     assert_eq!(c["task_names"], c["stack_tasks"]);
     assert!(
-        c["states"].as_u64().unwrap() > 1000,
+        c["states"].as_u64().unwrap() > 200,
         "50 Hz over the run\n{}",
         text(&client)
     );
@@ -262,13 +278,13 @@ fn pick_and_place(transport: &str) {
 }
 
 #[test]
-fn pick_and_place_over_iceoryx2_with_zenoh_monitoring() {
-    pick_and_place("iceoryx2");
+fn reach_over_iceoryx2_with_zenoh_monitoring() {
+    reach_and_back("iceoryx2");
 }
 
 #[test]
-fn pick_and_place_over_zenoh() {
-    pick_and_place("zenoh");
+fn reach_over_zenoh() {
+    reach_and_back("zenoh");
 }
 
 /// A lab's Python driver publishes tactile frames over iceoryx2 (package

@@ -168,6 +168,41 @@ fn out_of_tree_lab_plugin_builds_and_checks() {
     );
 }
 
+/// `examples/embed_rust`, a lab's own program with its own in-memory robot,
+/// builds out of tree against the engine and runs the paper's stack through
+/// the engine's `ControlLoop` for 5 s of simulated time.
+#[test]
+fn embed_rust_example_runs_the_paper_stack_through_the_control_loop() {
+    let dir = repo().join("examples/embed_rust");
+    ok(
+        &cargo(&dir, &["build", "--locked"]),
+        "cargo build of examples/embed_rust",
+    );
+    let exe = oot_target().join("debug/embed_rust");
+    let o = Command::new(&exe)
+        .args(["configs/stacks/proxy_tact.toml", "5"])
+        .current_dir(repo())
+        .env("PRIOSTACK_PLUGIN_PATH", plugin_dirs_with(&[]))
+        .output()
+        .expect("run embed_rust");
+    let out = ok(&o, "examples/embed_rust");
+    println!("{out}");
+    // 1 kHz for 5 s of simulated time: cycles at t = 0 .. 5 s inclusive.
+    assert!(
+        out.contains("5001 cycles, 5.000 s simulated, end: time_limit, status: Running"),
+        "{out}"
+    );
+    let q_line = out.lines().find(|l| l.starts_with("q = ")).unwrap();
+    assert_ne!(
+        q_line, "q = [1.3, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785]",
+        "the arm moved"
+    );
+    assert!(
+        out.contains("sample age at command (joints): p50 0.00 ms"),
+        "{out}"
+    );
+}
+
 #[test]
 fn ur5_stack_runs_to_completion_in_sim() {
     let out_dir = temp_dir("ur5-sim");

@@ -1,21 +1,28 @@
-//! priostack engine: everything between sensor samples and a joint-velocity command.
+//! priostack runtime: the layer that runs a stack file.
 //!
-//! - [`robot`]: serial-chain model from a URDF, forward kinematics, point Jacobians.
-//! - [`compose`]: strict-priority null-space composition of task outputs, limits.
-//! - [`perception`]: tactile skin → contacts, ToF zones → obstacles.
 //! - [`config`]: the TOML stack file, with file:line:column errors.
 //! - [`host`]: loads task plugins through the versioned C ABI.
-//! - [`cycle`]: one control cycle wiring all of the above in caller-owned buffers.
-//! - [`wire`]: the byte layout of every topic (joint state, command, tactile, ToF).
+//! - [`cycle`]: one control cycle ([`cycle::Runtime`]) wiring robot model,
+//!   perception, plugins, composer and limits in caller-owned buffers.
+//! - [`control`]: the control loop ([`control::ControlLoop`]): a runtime wired to
+//!   its input ports and command output, paced by a trigger, with hooks.
 //! - [`monitor`]: snapshots of the running controller, handed off without blocking.
-//! - [`io`]: the transport traits (`Subscriber`, `Publisher`) and input ports.
+//!
+//! The layers below are crates of their own (Cargo keeps every import one-way),
+//! re-exported here so one dependency gives the whole engine:
+//! [`robot`] (URDF, kinematics), [`compose`] (null-space composition, limits),
+//! [`perception`] (skin → contacts, ToF → obstacles), [`wire`] (the byte layout
+//! of every topic) and [`io`] (the transport port traits). docs/ARCHITECTURE.md
+//! draws the layers.
 
-pub mod compose;
+pub use priostack_compose as compose;
+pub use priostack_perception as perception;
+pub use priostack_robot as robot;
+pub use priostack_wire as wire;
+pub use priostack_wire::port as io;
+
 pub mod config;
+pub mod control;
 pub mod cycle;
 pub mod host;
-pub mod io;
 pub mod monitor;
-pub mod perception;
-pub mod robot;
-pub mod wire;

@@ -8,7 +8,7 @@ mod common;
 
 use common::{build_c_posture, plugin, temp_dir};
 use priostack_abi::{PsContext, PsMatrixMut, PsSlice, PsSliceMut, PsTaskOutput};
-use priostack_engine::host::{CreateArgs, LoadError, Plugin, TaskForm, TaskInstance};
+use priostack_engine::host::{CreateArgs, Form, LoadError, Plugin, TaskInstance};
 use std::path::Path;
 
 struct Robot {
@@ -148,7 +148,7 @@ fn c_plugin_runs_and_reads_params_through_the_host() {
     let r = robot();
     let params: toml::Value = toml::from_str("gain = 2.0\nweight = 0.5").unwrap();
     let mut inst = create(p, &r, "", &params).expect("create");
-    assert_eq!((inst.max_rows(), inst.form()), (7, TaskForm::Reference));
+    assert_eq!((inst.max_rows(), inst.form()), (7, Form::Reference));
     let q = [0.5, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0];
     let (res, b, rows) = run_update(&mut inst, &q);
     res.unwrap();

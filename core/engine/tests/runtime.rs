@@ -11,7 +11,7 @@ use priostack_engine::config::Stack;
 use priostack_engine::cycle::{Fault, InputSample, OutputFault, Runtime, SampleData, Status};
 use std::path::Path;
 
-/// Franka joint acceleration limits (DESIGN appendix) for checking commands.
+/// Franka joint acceleration limits (docs/ARCHITECTURE.md, appendix) for checking commands.
 const QDD: [f64; 7] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
 const QD: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
 const READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];

@@ -31,10 +31,12 @@
 //! (the sign and payload of a NaN are not kept).
 
 mod format;
+pub mod hook;
 mod replay;
 mod write;
 
 pub use format::{OwnedData, OwnedSample};
+pub use hook::{MonitorTap, Recording, RecordingHook, RecordingReport};
 pub use replay::{
     Cycles, Mismatch, RecordedCycle, Replay, ReplayCycle, ReplayError, ReplayReport, replay,
 };

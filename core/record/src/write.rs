@@ -44,6 +44,14 @@ pub enum RecordError {
         /// Samples given.
         got: usize,
     },
+    /// The recording thread could not run or died.
+    #[error("{path}: {message}")]
+    Write {
+        /// The recording.
+        path: PathBuf,
+        /// What happened.
+        message: String,
+    },
 }
 
 /// One cycle, owned, so the cycle thread can hand it to a recording thread

@@ -6,18 +6,14 @@
 //! whether params are an inline table or a `[task.params]` section.
 
 use serde::de::DeserializeOwned;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use toml::de::{DeTable, DeValue, ValueDeserializer};
 
 /// A task's parameters could not be read.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamsError {
-    /// Stack file.
-    pub file: PathBuf,
-    /// 1-based line (0 when unknown).
-    pub line: usize,
-    /// 1-based column (0 when unknown).
-    pub column: usize,
+    /// Where in the stack file (the whole file when the position is unknown).
+    pub location: Location,
     /// Task name.
     pub task: String,
     /// What is wrong.
@@ -28,26 +24,15 @@ impl std::fmt::Display for ParamsError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{}:{}:{}: task `{}`: invalid params: {}",
-            self.file.display(),
-            self.line,
-            self.column,
-            self.task,
-            self.message
+            "{}: task `{}`: invalid params: {}",
+            self.location, self.task, self.message
         )
     }
 }
 
 impl std::error::Error for ParamsError {}
 
-/// 1-based line and column of a byte offset (columns count characters).
-pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
-    let before = &text[..text.floor_char_boundary(offset)];
-    let line = before.matches('\n').count() + 1;
-    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, column)
-}
+pub use priostack_location::{Location, line_col};
 
 /// Deserialise task `task_index`'s `params` table of the stack `text`. A task
 /// without `params` gets `P` deserialised from an empty table (so defaults or a
@@ -58,15 +43,10 @@ pub fn parse_params<P: DeserializeOwned>(
     task_index: usize,
     task: &str,
 ) -> Result<P, ParamsError> {
-    let err_at = |offset: Option<usize>, message: String| {
-        let (line, column) = offset.map_or((0, 0), |o| line_col(text, o));
-        ParamsError {
-            file: path.to_path_buf(),
-            line,
-            column,
-            task: task.to_owned(),
-            message,
-        }
+    let err_at = |offset: Option<usize>, message: String| ParamsError {
+        location: offset.map_or_else(|| Location::file(path), |o| Location::at(path, text, o)),
+        task: task.to_owned(),
+        message,
     };
     let doc = DeTable::parse(text)
         .map_err(|e| err_at(e.span().map(|s| s.start), e.message().to_owned()))?;
@@ -148,7 +128,7 @@ mod tests {
             .find("\"fast\"")
             .unwrap()
             + 1;
-        assert_eq!((e.line, e.column), (line, col), "{e}");
+        assert_eq!(e.location.line_col(), Some((line, col)), "{e}");
         assert!(
             e.to_string()
                 .starts_with(&format!("s.toml:{line}:{col}: task `c`")),
@@ -160,7 +140,7 @@ mod tests {
     fn unknown_key_points_at_the_key() {
         let e = parse_params::<P>(STACK, Path::new("s.toml"), 3, "d").unwrap_err();
         let line = STACK.lines().position(|l| l.starts_with("gian")).unwrap() + 1;
-        assert_eq!(e.line, line, "{e}");
+        assert_eq!(e.location.line, line, "{e}");
         assert!(e.message.contains("gian"), "{e}");
     }
 
@@ -176,11 +156,5 @@ mod tests {
         assert_eq!(p.k, 0);
         let e = parse_params::<P>(text, Path::new("s.toml"), 0, "x").unwrap_err();
         assert!(e.message.contains("gain"), "{e}");
-    }
-
-    #[test]
-    fn line_col_counts_from_one() {
-        assert_eq!(line_col("ab\ncd", 0), (1, 1));
-        assert_eq!(line_col("ab\ncd", 4), (2, 2));
     }
 }

@@ -68,7 +68,7 @@ impl Cap {
     }
 }
 
-/// Capsule of the DESIGN appendix: centre, half length along `axis`, radius.
+/// Capsule of the appendix of docs/ARCHITECTURE.md: centre, half length along `axis`, radius.
 fn cap(center: [f64; 3], axis: [f64; 3], length: f64, r: f64) -> Cap {
     let c = Vector3::from(center);
     let u = Vector3::from(axis);

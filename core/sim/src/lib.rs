@@ -1,6 +1,6 @@
 //! priostack's built-in simulator: a kinematic, deterministic, seeded arm
 //! among compliant boxes, with a tactile skin and an elbow ring of ToF sensors
-//! (DESIGN §8). The arm is the stack's robot (any serial chain of a URDF: the
+//! (docs/ARCHITECTURE.md, "The simulator"). The arm is the stack's robot (any serial chain of a URDF: the
 //! Panda of the paper, the UR5 of `configs/robots/ur5.urdf`, ...); skin and ToF
 //! are simulated only when the stack declares them.
 //!
@@ -28,3 +28,6 @@ pub use sim::{
 };
 pub mod experiment;
 pub mod lockstep;
+pub mod plant;
+
+pub use plant::SimPlant;

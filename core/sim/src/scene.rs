@@ -110,14 +110,10 @@ pub enum SceneError {
         source: std::io::Error,
     },
     /// The file is not valid TOML for the scene schema, or a value is out of range.
-    #[error("{path}:{line}:{column}: {message}")]
+    #[error("{at}: {message}")]
     Invalid {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
+        /// Where in the file.
+        at: Location,
         /// What is wrong.
         message: String,
     },
@@ -160,14 +156,7 @@ struct RawStart {
     q: Spanned<Vec<f64>>,
 }
 
-/// 1-based (line, column) of a byte offset.
-pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
-    let before = &text[..offset];
-    let line = before.matches('\n').count() + 1;
-    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-    (line, before[line_start..].chars().count() + 1)
-}
+use priostack_location::Location;
 
 impl Scene {
     /// Load and validate a scene file.
@@ -181,14 +170,9 @@ impl Scene {
 
     /// Parse scene text; `path` is used for messages and stored in the scene.
     pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
-        let invalid = |span: Range<usize>, message: String| {
-            let (line, column) = line_col(text, span.start);
-            SceneError::Invalid {
-                path: path.to_path_buf(),
-                line,
-                column,
-                message,
-            }
+        let invalid = |span: Range<usize>, message: String| SceneError::Invalid {
+            at: Location::at(path, text, span.start),
+            message,
         };
         let raw: RawScene = toml::from_str(text)
             .map_err(|e| invalid(e.span().unwrap_or(0..0), e.message().trim_end().to_string()))?;
@@ -316,12 +300,7 @@ mod tests {
 
     fn err_at(text: &str) -> (usize, usize, String) {
         match parse(text) {
-            Err(SceneError::Invalid {
-                line,
-                column,
-                message,
-                ..
-            }) => (line, column, message),
+            Err(SceneError::Invalid { at, message }) => (at.line, at.column, message),
             other => panic!("expected an Invalid error, got {other:?}"),
         }
     }

@@ -10,12 +10,36 @@
 use priostack_sdk::serde::Deserialize;
 use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError};
 
+/// The fault a `faulty` task injects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(crate = "priostack_sdk::serde", rename_all = "snake_case")]
+pub enum Fault {
+    /// A well-formed task throughout.
+    None,
+    /// Panics in update.
+    Panic,
+    /// NaN reference and gradient.
+    Nan,
+    /// An infinite Jacobian entry.
+    InfJacobian,
+    /// Claims more rows than its shape, then returns an error.
+    TooManyRows,
+    /// Returns an error status.
+    Error,
+    /// Sleeps `stall_ms` in update.
+    Stall,
+    /// Panics in `new`.
+    PanicInNew,
+    /// Allocates in update.
+    Alloc,
+}
+
 /// `params` of a `faulty` task.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
 pub struct Params {
     /// Which fault to inject.
-    pub fault: String,
+    pub fault: Fault,
     /// Cycle (counted by this task) from which the fault is injected.
     #[serde(default)]
     pub after: u64,
@@ -33,30 +57,11 @@ pub struct Faulty {
     cycles: u64,
 }
 
-const FAULTS: &[&str] = &[
-    "none",
-    "panic",
-    "nan",
-    "inf_jacobian",
-    "too_many_rows",
-    "error",
-    "stall",
-    "panic_in_new",
-    "alloc",
-];
-
 impl Task for Faulty {
     type Params = Params;
 
     fn new(params: Params, _setup: &Setup) -> Result<Self, TaskError> {
-        if !FAULTS.contains(&params.fault.as_str()) {
-            return Err(TaskError::msg(format!(
-                "unknown fault `{}` (one of {})",
-                params.fault,
-                FAULTS.join(", ")
-            )));
-        }
-        if params.fault == "panic_in_new" {
+        if params.fault == Fault::PanicInNew {
             panic!("faulty: injected panic in new");
         }
         Ok(Faulty { params, cycles: 0 })
@@ -85,22 +90,24 @@ impl Task for Faulty {
         if !active {
             return Ok(());
         }
-        match self.params.fault.as_str() {
-            "panic" => panic!("faulty: injected panic at cycle {}", ctx.cycle()),
-            "nan" => {
+        match self.params.fault {
+            Fault::Panic => panic!("faulty: injected panic at cycle {}", ctx.cycle()),
+            Fault::Nan => {
                 out.reference()[0] = f64::NAN;
                 out.gradient()[0] = f64::NAN;
             }
-            "inf_jacobian" => out.jacobian_row(0)[0] = f64::INFINITY,
-            "too_many_rows" => {
+            Fault::InfJacobian => out.jacobian_row(0)[0] = f64::INFINITY,
+            Fault::TooManyRows => {
                 // Bypass set_rows' clamp the way a buggy C plugin could.
                 out.set_rows(usize::MAX);
                 return Err(TaskError::new("faulty: claimed more rows than its shape"));
             }
-            "error" => return Err(TaskError::new("faulty: injected error")),
-            "alloc" => drop(std::hint::black_box(vec![0u8; 64])),
-            "stall" => std::thread::sleep(std::time::Duration::from_millis(self.params.stall_ms)),
-            _ => {}
+            Fault::Error => return Err(TaskError::new("faulty: injected error")),
+            Fault::Alloc => drop(std::hint::black_box(vec![0u8; 64])),
+            Fault::Stall => {
+                std::thread::sleep(std::time::Duration::from_millis(self.params.stall_ms))
+            }
+            Fault::None | Fault::PanicInNew => {}
         }
         Ok(())
     }

@@ -1,5 +1,5 @@
 //! One conformance suite for every priostack transport: the semantics of
-//! `priostack_engine::io` (latest sample, order through [`InputPort`], type
+//! `priostack_wire::port` (latest sample, order through [`InputPort`], type
 //! checks, publisher restart, late joiner, size limits, zero copy) checked
 //! the same way against the in-process `local` topic, iceoryx2 and zenoh.
 //!
@@ -11,10 +11,11 @@
 //! asserts a duration.
 
 pub mod bench;
+pub mod child;
 
-use priostack_engine::cycle::SampleData;
-use priostack_engine::io::{InputPort, Publisher, SendError, Subscriber};
-use priostack_engine::wire::{self, DecodeError, MsgType, Stamper};
+use priostack_wire::port::SampleData;
+use priostack_wire::port::{InputPort, Publisher, SendError, Subscriber};
+use priostack_wire::{self as wire, DecodeError, MsgType, Stamper};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
@@ -52,6 +53,16 @@ pub trait TransportUnderTest {
     fn subscriber_checks_len(&self) -> bool {
         true
     }
+    /// What a publisher in another process needs to reach this transport's
+    /// subscribers (environment for the child factory of
+    /// [`conformance_suite!`]); `None` for a transport that cannot cross
+    /// processes.
+    fn child_env(&self) -> Option<Vec<(String, String)>> {
+        None
+    }
+    /// Wait until the transport has noticed that a killed child publisher is
+    /// gone (zenoh: its link closed), so that nothing more can arrive.
+    fn await_child_gone(&self) {}
 }
 
 /// A topic name no other test (in this or another process) uses.
@@ -384,6 +395,104 @@ pub fn zero_copy(tut: &dyn TransportUnderTest) {
     );
 }
 
+/// Polls without a new message after which the property calls an input
+/// stale (a 50 ms `max_age_ms` at 1 kHz).
+pub const STALE_POLLS: u64 = 50;
+
+/// The input as a cycle sees it: fresh while a new message arrived within
+/// the last [`STALE_POLLS`] polls (counted, not timed: nothing here depends
+/// on how punctual the machine is).
+struct Staleness {
+    last_seq: Option<u64>,
+    age: u64,
+}
+
+impl Staleness {
+    fn poll(&mut self, port: &mut InputPort) -> bool {
+        port.poll();
+        let seq = port.sample().map(|s| s.sequence);
+        if seq.is_some() && seq > self.last_seq {
+            self.last_seq = seq;
+            self.age = 0;
+        } else {
+            self.age += 1;
+        }
+        self.stale()
+    }
+
+    fn stale(&self) -> bool {
+        self.last_seq.is_none() || self.age > STALE_POLLS
+    }
+
+    fn wait_fresh(&mut self, port: &mut InputPort, what: &str) {
+        let before = self.last_seq;
+        assert!(
+            wait_until(|| {
+                self.poll(port);
+                self.last_seq > before
+            }),
+            "{}: {what}: no new message",
+            port.topic()
+        );
+        assert!(!self.stale());
+    }
+}
+
+/// A publisher process killed with SIGKILL: its input goes stale after
+/// [`STALE_POLLS`] polls without a message; a new publisher process (new run
+/// id) is received by the same subscriber, not re-created, and its sequence
+/// continues (not taken for a replay).
+pub fn killed_publisher(tut: &dyn TransportUnderTest) {
+    let Some(env) = tut.child_env() else {
+        // One process is all an in-process topic has: nothing to kill.
+        assert_eq!(tut.name(), "local", "only the local topic stays in-process");
+        return;
+    };
+    let topic = unique_topic(tut, "killed");
+    let sub = tut.subscriber(&topic, child::LEN, 4);
+    let mut port = InputPort::new(sub, MsgType::Bytes, 0);
+    let mut st = Staleness {
+        last_seq: None,
+        age: 0,
+    };
+    assert!(st.poll(&mut port), "stale before the first message");
+    let first = child::spawn(&topic, 21, &env);
+    st.wait_fresh(&mut port, "first publisher");
+    st.wait_fresh(&mut port, "first publisher");
+    let before_kill = st.last_seq.expect("sample");
+    child::kill(first);
+    tut.await_child_gone();
+    // Drain what arrived before the death; after that nothing can.
+    st.poll(&mut port);
+    let last = st.last_seq;
+    let mut stale_after = None;
+    for i in 1..=2 * STALE_POLLS {
+        if st.poll(&mut port) && stale_after.is_none() {
+            stale_after = Some(i);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    assert_eq!(
+        st.last_seq, last,
+        "{topic}: a message after the publisher died"
+    );
+    assert!(
+        stale_after.is_some_and(|n| n <= STALE_POLLS + 1),
+        "{topic}: stale after {stale_after:?} polls"
+    );
+    let second = child::spawn(&topic, 22, &env);
+    st.wait_fresh(&mut port, "restarted publisher");
+    assert!(
+        st.last_seq.expect("sample") > before_kill,
+        "{topic}: the sequence continues across the restart"
+    );
+    let h = wire::header(port.peek().expect("bytes")).expect("header");
+    assert_eq!(h.publisher, 22, "{topic}: the new run is the one received");
+    assert_eq!(port.stats().duplicates, 0);
+    assert_eq!(port.stats().errors, 0);
+    child::kill(second);
+}
+
 /// One line of `/proc/self/maps`.
 #[derive(Debug)]
 pub struct Mapping {
@@ -420,10 +529,11 @@ pub fn mapping_of(addr: usize) -> Option<Mapping> {
 
 /// Expands to one `#[test]` per property of the suite, each building its
 /// transport with `$factory` (an expression yielding a
-/// [`TransportUnderTest`]).
+/// [`TransportUnderTest`]), and the child-publisher entry point, whose
+/// transport is `$child` (default: `$factory`).
 #[macro_export]
 macro_rules! conformance_suite {
-    ($factory:expr) => {
+    ($factory:expr, child: $child:expr) => {
         #[test]
         fn conformance_latest_sample() {
             $crate::latest_sample(&$factory);
@@ -452,5 +562,18 @@ macro_rules! conformance_suite {
         fn conformance_zero_copy() {
             $crate::zero_copy(&$factory);
         }
+        #[test]
+        fn conformance_killed_publisher() {
+            $crate::killed_publisher(&$factory);
+        }
+        /// Runs only as the child of `conformance_killed_publisher`.
+        #[test]
+        #[ignore = "child process of conformance_killed_publisher"]
+        fn conformance_child_publisher() {
+            $crate::child::run(|| $child);
+        }
+    };
+    ($factory:expr) => {
+        $crate::conformance_suite!($factory, child: $factory);
     };
 }

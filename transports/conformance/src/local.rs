@@ -9,8 +9,8 @@
 //! on a network with nobody listening.
 
 use crate::TransportUnderTest;
-use priostack_engine::io::local::{self, LocalPublisher, LocalSubscriber};
-use priostack_engine::io::{Publisher, SendError, Subscriber};
+use priostack_wire::port::local::{self, LocalPublisher, LocalSubscriber};
+use priostack_wire::port::{PortInfo, Publisher, SendError, Subscriber};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -58,8 +58,7 @@ impl LocalTransport {
 struct Handle {
     inner: Arc<Mutex<LocalPublisher>>,
     subscribed: Arc<Mutex<bool>>,
-    topic: String,
-    max_len: usize,
+    info: PortInfo,
 }
 
 impl Publisher for Handle {
@@ -68,14 +67,7 @@ impl Publisher for Handle {
         len: usize,
         fill: &mut dyn FnMut(&mut [u8]),
     ) -> Result<(), SendError> {
-        if len > self.max_len {
-            return Err(SendError::TooLarge {
-                transport: "local",
-                topic: self.topic.clone(),
-                len,
-                max: self.max_len,
-            });
-        }
+        self.check_len(len)?;
         if !*self.subscribed.lock().expect("poisoned") {
             return Ok(());
         }
@@ -85,8 +77,8 @@ impl Publisher for Handle {
             .publish_with(len, fill)
     }
 
-    fn topic(&self) -> &str {
-        &self.topic
+    fn info(&self) -> &PortInfo {
+        &self.info
     }
 }
 
@@ -100,8 +92,7 @@ impl TransportUnderTest for LocalTransport {
             Box::new(Handle {
                 inner: t.publisher.clone(),
                 subscribed: t.subscribed.clone(),
-                topic: topic.to_owned(),
-                max_len,
+                info: PortInfo::new("local", topic, max_len),
             })
         })
     }

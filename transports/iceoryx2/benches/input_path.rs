@@ -32,11 +32,11 @@ use std::time::Duration;
 
 use criterion::Criterion;
 use iceoryx2::prelude::*;
-use priostack_engine::cycle::SampleData;
-use priostack_engine::io::{InputPort, Publisher};
-use priostack_engine::wire::{self, AlignedBuf, MsgType, Stamper};
 use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, SERVICE};
 use priostack_transport_conformance::bench;
+use priostack_wire::port::SampleData;
+use priostack_wire::port::{InputPort, Publisher};
+use priostack_wire::{self as wire, AlignedBuf, MsgType, Stamper};
 
 const TAXELS: usize = 1196;
 const DEPTH: usize = 4;

@@ -3,7 +3,7 @@
 //!
 //! Every topic is one iceoryx2 publish-subscribe service whose payload is a
 //! `[u8]` slice (type name `"u8"`, dynamic size, element size 1) with an
-//! 8-byte payload alignment, so a wire message (`priostack_engine::wire`)
+//! 8-byte payload alignment, so a wire message (`priostack_wire`)
 //! decodes in place and any iceoryx2 binding that speaks the same settings
 //! (Python: `iox2.Slice[ctypes.c_uint8]`, see [`SERVICE`]) can publish it.
 //!
@@ -23,8 +23,10 @@ use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use priostack_engine::io::{Publisher, RecvError, SendError, Subscriber, SubscriberStats};
-use priostack_engine::wire::ALIGN;
+use priostack_wire::ALIGN;
+use priostack_wire::port::{
+    PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+};
 
 /// The iceoryx2 service flavour: inter-process, with thread-safe ports
 /// (the engine's ports must be `Send`). Same shared-memory resources as
@@ -299,8 +301,7 @@ impl Subscriber for Iox2Subscriber {
 /// Publishing end of a topic: writes each message straight into a loaned
 /// shared-memory sample.
 pub struct Iox2Publisher {
-    topic: String,
-    max_len: usize,
+    info: PortInfo,
     port: IoxPublisher<Svc, [u8], ()>,
     _service: PortFactory<Svc, [u8], ()>,
 }
@@ -321,19 +322,14 @@ impl Iox2Publisher {
                 message: format!("{e:?}"),
             })?;
         Ok(Iox2Publisher {
-            topic: topic.to_owned(),
-            max_len,
+            info: PortInfo::new(TRANSPORT, topic, max_len),
             port,
             _service: service,
         })
     }
 
     fn transport_error(&self, e: impl std::fmt::Debug) -> SendError {
-        SendError::Transport {
-            transport: TRANSPORT,
-            topic: self.topic.clone(),
-            message: format!("{e:?}"),
-        }
+        self.info.error(format!("{e:?}"))
     }
 }
 
@@ -343,14 +339,7 @@ impl Publisher for Iox2Publisher {
         len: usize,
         fill: &mut dyn FnMut(&mut [u8]),
     ) -> Result<(), SendError> {
-        if len > self.max_len {
-            return Err(SendError::TooLarge {
-                transport: TRANSPORT,
-                topic: self.topic.clone(),
-                len,
-                max: self.max_len,
-            });
-        }
+        self.check_len(len)?;
         // `loan_slice` zero-fills so that `fill`, safe code, only ever sees
         // initialised bytes; `publish` (a finished message, what the runtime
         // and sim-robot send) skips the fill with one copy into an
@@ -365,14 +354,7 @@ impl Publisher for Iox2Publisher {
     }
 
     fn publish(&mut self, msg: &[u8]) -> Result<(), SendError> {
-        if msg.len() > self.max_len {
-            return Err(SendError::TooLarge {
-                transport: TRANSPORT,
-                topic: self.topic.clone(),
-                len: msg.len(),
-                max: self.max_len,
-            });
-        }
+        self.check_len(msg.len())?;
         // One copy into the uninitialised loan, as a hand-written iceoryx2
         // publisher does.
         let sample = self
@@ -384,7 +366,7 @@ impl Publisher for Iox2Publisher {
         Ok(())
     }
 
-    fn topic(&self) -> &str {
-        &self.topic
+    fn info(&self) -> &PortInfo {
+        &self.info
     }
 }

@@ -4,10 +4,10 @@
 //! lost message is accounted for (iceoryx2's overflow drops by the sequence
 //! gap, the ones received but superseded by `overwritten`).
 
-use priostack_engine::cycle::SampleData;
-use priostack_engine::io::{InputPort, Publisher, Subscriber};
-use priostack_engine::wire::{self, MsgType, Stamper};
 use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber};
+use priostack_wire::port::SampleData;
+use priostack_wire::port::{InputPort, Publisher, Subscriber};
+use priostack_wire::{self as wire, MsgType, Stamper};
 
 const LEN: usize = wire::bytes_len(8);
 const DEPTH: usize = 4;

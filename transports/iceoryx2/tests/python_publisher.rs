@@ -6,11 +6,11 @@
 //! `PRIOSTACK_PYTHON=/path/to/python cargo test -p priostack-iceoryx2
 //!  --test python_publisher -- --ignored`
 
-use priostack_engine::cycle::SampleData;
-use priostack_engine::io::InputPort;
-use priostack_engine::wire::{self, MsgType};
 use priostack_iceoryx2::{Iox2Node, Iox2Subscriber};
 use priostack_transport_conformance::wait_until;
+use priostack_wire::port::InputPort;
+use priostack_wire::port::SampleData;
+use priostack_wire::{self as wire, MsgType};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
 

@@ -27,10 +27,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use criterion::Criterion;
-use priostack_engine::cycle::SampleData;
-use priostack_engine::io::{InputPort, Publisher};
-use priostack_engine::wire::{self, AlignedBuf, MsgType, Stamper};
 use priostack_transport_conformance::bench;
+use priostack_wire::port::SampleData;
+use priostack_wire::port::{InputPort, Publisher};
+use priostack_wire::{self as wire, AlignedBuf, MsgType, Stamper};
 use priostack_zenoh::{ZPublisher, ZSubscriber, loopback_pair};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};

@@ -14,8 +14,10 @@
 //! [`REALTIME_MAX_LEN`]). zenoh's `put` copies the bytes into a buffer of its
 //! own, an allocation per message inside zenoh.
 
-use priostack_engine::io::{Publisher, RecvError, SendError, Subscriber, SubscriberStats};
-use priostack_engine::wire::AlignedBuf;
+use priostack_wire::AlignedBuf;
+use priostack_wire::port::{
+    PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+};
 use std::cell::UnsafeCell;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -146,6 +148,14 @@ pub fn zenoh_config(cfg: &ZenohConfig) -> Result<zenoh::Config, ZenohError> {
 /// Two peer sessions of this process connected over TCP on a free loopback
 /// port: the first listens, the second connects (for tests and benches).
 pub fn loopback_pair() -> Result<(zenoh::Session, zenoh::Session), ZenohError> {
+    let (listening, connecting, _) = loopback_pair_with_endpoint()?;
+    Ok((listening, connecting))
+}
+
+/// [`loopback_pair`], and the endpoint the first session listens on (for a
+/// third party, another process for example, to connect to).
+pub fn loopback_pair_with_endpoint() -> Result<(zenoh::Session, zenoh::Session, String), ZenohError>
+{
     // The OS picks the port; zenoh reports its own locators only through
     // its unstable API.
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -157,18 +167,18 @@ pub fn loopback_pair() -> Result<(zenoh::Session, zenoh::Session), ZenohError> {
             connect: vec![],
             message: format!("no free loopback port: {e}"),
         })?;
-    let at = vec![format!("tcp/127.0.0.1:{port}")];
+    let endpoint = format!("tcp/127.0.0.1:{port}");
     let listening = open_session(&ZenohConfig {
         mode: Some("peer".into()),
-        listen: at.clone(),
+        listen: vec![endpoint.clone()],
         ..ZenohConfig::default()
     })?;
     let connecting = open_session(&ZenohConfig {
         mode: Some("peer".into()),
-        connect: at,
+        connect: vec![endpoint.clone()],
         ..ZenohConfig::default()
     })?;
-    Ok((listening, connecting))
+    Ok((listening, connecting, endpoint))
 }
 
 /// Open a zenoh session as `cfg` says (blocking until it is up).
@@ -325,8 +335,7 @@ impl Subscriber for ZSubscriber {
 
 /// Publishing end of a zenoh key.
 pub struct ZPublisher {
-    topic: String,
-    max_len: usize,
+    info: PortInfo,
     buf: AlignedBuf,
     publisher: zenoh::pubsub::Publisher<'static>,
 }
@@ -356,8 +365,7 @@ impl ZPublisher {
                 message: e.to_string(),
             })?;
         Ok(ZPublisher {
-            topic: key.to_owned(),
-            max_len,
+            info: PortInfo::new(TRANSPORT, key, max_len),
             buf: AlignedBuf::with_capacity(max_len),
             publisher,
         })
@@ -379,28 +387,16 @@ impl Publisher for ZPublisher {
         len: usize,
         fill: &mut dyn FnMut(&mut [u8]),
     ) -> Result<(), SendError> {
-        if len > self.max_len {
-            return Err(SendError::TooLarge {
-                transport: TRANSPORT,
-                topic: self.topic.clone(),
-                len,
-                max: self.max_len,
-            });
-        }
-        fill(&mut self.buf.spare()[..len]);
-        self.buf.set_len(len);
+        self.check_len(len)?;
+        let msg = self.buf.fill_with(len, fill);
         self.publisher
-            .put(self.buf.as_bytes())
+            .put(msg)
             .wait()
-            .map_err(|e| SendError::Transport {
-                transport: TRANSPORT,
-                topic: self.topic.clone(),
-                message: e.to_string(),
-            })
+            .map_err(|e| self.info.error(e.to_string()))
     }
 
-    fn topic(&self) -> &str {
-        &self.topic
+    fn info(&self) -> &PortInfo {
+        &self.info
     }
 }
 

@@ -14,8 +14,8 @@
 //! same priority, so the router handles them in order); once the allowed one
 //! has arrived, the denied one would have arrived before it.
 
-use priostack_engine::io::Subscriber;
 use priostack_transport_conformance::wait_until;
+use priostack_wire::port::Subscriber;
 use priostack_zenoh::ZSubscriber;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;

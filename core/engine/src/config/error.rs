@@ -1,26 +1,9 @@
 //! Errors of [`super::Stack::load`]: every one names the file, the 1-based line and
 //! column, and (for semantic errors) the task, input or section concerned.
 
-use std::fmt;
 use std::path::PathBuf;
 
-/// A position in a stack file. Line and column are 1-based; the column counts
-/// characters (not bytes), as editors do.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Location {
-    /// The stack file as the user named it.
-    pub file: PathBuf,
-    /// 1-based line.
-    pub line: usize,
-    /// 1-based column, in characters.
-    pub column: usize,
-}
-
-impl fmt::Display for Location {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}:{}:{}", self.file.display(), self.line, self.column)
-    }
-}
+pub use priostack_location::Location;
 
 /// Why a stack file was refused.
 #[derive(thiserror::Error, Debug)]

@@ -142,7 +142,7 @@ pub enum OnError {
     DropTask,
 }
 
-/// Null-space projector of the composer (see DESIGN.md §5).
+/// Null-space projector of the composer (see `core/compose/src/lib.rs`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Projector {
@@ -423,20 +423,7 @@ impl Stack {
     }
 }
 
-/// 1-based (line, column) of `byte_offset` in `text`; the column counts
-/// characters. Offsets past the end map to the end; offsets inside a multi-byte
-/// character map to that character.
-pub fn line_col(text: &str, byte_offset: usize) -> (usize, usize) {
-    let mut end = byte_offset.min(text.len());
-    while !text.is_char_boundary(end) {
-        end -= 1;
-    }
-    let before = &text[..end];
-    let line = before.bytes().filter(|&b| b == b'\n').count() + 1;
-    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-    let column = before[line_start..].chars().count() + 1;
-    (line, column)
-}
+pub use priostack_location::line_col;
 
 #[cfg(test)]
 mod tests;

@@ -1,7 +1,7 @@
 //! Building a [`Runtime`] from a validated [`Stack`]: robot model, calibrations,
 //! plugins, and every buffer the cycle will use, sized once here.
 
-use super::{InputState, Perception, Runtime, Status, TaskReport, TaskSlot};
+use super::{InputState, Lent, Perception, Runtime, Status, TaskSlot};
 use crate::compose::{
     Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_jerk_max,
     franka_panda_limits,
@@ -272,24 +272,15 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
                     Perception::Tof { obstacles, .. } => (c, o + obstacles.capacity()),
                     Perception::None => (c, o),
                 });
-        tasks.push(TaskSlot {
-            name: task.name.clone(),
-            form: instance.form(),
-            max_rows: m,
+        tasks.push(TaskSlot::new(
+            task.name.clone(),
             instance,
-            uses: uses.clone(),
-            on_error: task.on_error,
-            jacobian: vec![0.0; m * n],
-            reference: vec![0.0; m],
-            gradient: vec![0.0; n],
-            activation: vec![0.0; m],
-            contacts: Vec::with_capacity(contact_cap),
-            obstacles: Vec::with_capacity(obstacle_cap),
-            ps_inputs: Vec::with_capacity(uses.len()),
-            dropped: false,
-            report: TaskReport::default(),
-            ns: 0,
-        });
+            uses,
+            task.on_error,
+            n,
+            contact_cap,
+            obstacle_cap,
+        ));
     }
 
     let composer = Composer::new(
@@ -307,6 +298,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
     let links = model.link_names().len();
     Ok(Runtime {
         frames: vec![PsFrame::default(); links],
+        lent: Lent::new(n, links),
         inputs,
         tasks,
         composer,

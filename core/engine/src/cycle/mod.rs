@@ -22,54 +22,32 @@
 //! velocity jump. docs/SAFETY.md lists every fault with its reaction and test.
 
 mod build;
+mod command;
+mod fault;
+mod inputs;
 mod stages;
+mod tasks;
 mod timing;
 mod watchdog;
 
 pub use build::{BuildError, acceleration_limits};
+pub use fault::{
+    CycleError, Fault, Faults, Names, OutputFault, SampleFault, SwapError, TaskReport,
+};
 pub use stages::{Stage, StageTimes};
 pub use timing::{CycleStats, Pacer, Tick};
 pub use watchdog::CommandWatchdog;
 
-use crate::compose::{Composer, Level, LevelStats, Saturator, joint_limit_level};
-use crate::config::{InputKind, OnError, OnStale, Stack};
-use crate::host::{TaskForm, TaskInstance};
-use crate::perception::{ContactExtractor, ObstacleExtractor, TactileFrameRef, TofFrameRef};
+pub use crate::io::{InputSample, SampleData};
+
+use crate::compose::{Composer, LevelStats, Saturator};
+use crate::config::{InputKind, Stack};
+use crate::host::call::copy_frames;
 use crate::robot::{Kinematics, RobotModel};
-use priostack_abi::{
-    PS_ERR, PS_OK, PsBytes, PsContact, PsContext, PsFrame, PsInput, PsMatrixMut, PsObstacle,
-    PsSlice, PsSliceMut, PsStatus, PsStr, PsTaskOutput,
-};
-use std::ffi::c_void;
+use inputs::{InputState, Perception};
+use priostack_abi::{PsContact, PsFrame, PsObstacle};
 use std::time::Instant;
-
-/// The payload of one sample, borrowed from wherever it arrived (the
-/// simulator's buffers, or a transport's receive buffer / shared memory).
-#[derive(Clone, Copy, Debug)]
-pub enum SampleData<'a> {
-    /// Raw taxel values, one per taxel in calibration order.
-    Tactile(&'a [u16]),
-    /// ToF zones, sensor-major, as in the calibration.
-    Tof {
-        /// Distances, mm.
-        distance_mm: &'a [u16],
-        /// Per-zone status.
-        status: &'a [u8],
-    },
-    /// Anything else.
-    Bytes(&'a [u8]),
-}
-
-/// The latest sample of one input.
-#[derive(Clone, Copy, Debug)]
-pub struct InputSample<'a> {
-    /// Publisher's sequence number (strictly increasing for new samples).
-    pub sequence: u64,
-    /// Acquisition time, seconds, on the runtime's clock.
-    pub stamp: f64,
-    /// The payload.
-    pub data: SampleData<'a>,
-}
+use tasks::{Lent, TaskSlot};
 
 /// Run state of the runtime.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,262 +60,14 @@ pub enum Status {
     Stopped,
 }
 
-/// What went wrong (no allocation: names are looked up when rendering).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Fault {
-    /// A plugin's update returned an error status or panicked.
-    TaskError {
-        /// Task index.
-        task: usize,
-        /// Status code.
-        status: PsStatus,
-    },
-    /// A plugin filled more rows than its shape, or a non-finite / out-of-range value.
-    TaskOutput {
-        /// Task index.
-        task: usize,
-        /// What was wrong.
-        what: OutputFault,
-    },
-    /// An input is older than its `max_age_ms`.
-    StaleInput {
-        /// Input index.
-        input: usize,
-        /// Its age, seconds (infinite when never received).
-        age: f64,
-    },
-    /// A sample was refused (out of order, replayed, wrong size, bad values).
-    RejectedSample {
-        /// Input index.
-        input: usize,
-        /// Why.
-        why: SampleFault,
-    },
-    /// Joint positions given to the cycle are not finite or of the wrong length.
-    BadState,
-    /// The composed command was not finite.
-    BadCommand,
-    /// Stop requested by the caller.
-    Requested,
-    /// `limits.max_overruns` consecutive cycles started late.
-    Overruns {
-        /// Consecutive overruns when the stop began.
-        consecutive: u32,
-    },
-}
-
-/// Kinds of bad task output.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OutputFault {
-    /// `rows > max_rows`.
-    TooManyRows,
-    /// NaN or infinity in the Jacobian.
-    NonFiniteJacobian,
-    /// NaN or infinity in the reference or gradient.
-    NonFiniteReference,
-    /// Activation outside [0, 1] or not finite.
-    BadActivation,
-}
-
-/// Kinds of refused samples.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SampleFault {
-    /// Sequence number not newer than the last accepted one.
-    OutOfOrder,
-    /// Timestamp older than the last accepted one, in the future, or already
-    /// older than the input's `max_age_ms` when it arrived (history a late
-    /// subscriber must not act on).
-    BadStamp,
-    /// Payload does not match the input's kind or calibration.
-    Malformed,
-}
-
-/// Fault counters, for monitoring.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Faults {
-    /// Plugin errors and panics.
-    pub task_errors: u64,
-    /// Rejected plugin outputs.
-    pub bad_outputs: u64,
-    /// Cycles with at least one stale input.
-    pub stale_cycles: u64,
-    /// Refused samples.
-    pub rejected_samples: u64,
-    /// Cycles where the saturator changed the command.
-    pub saturated_cycles: u64,
-    /// Safe stops begun.
-    pub safe_stops: u64,
-    /// Cycles that started more than a period late (see [`Runtime::note_tick`]).
-    pub overruns: u64,
-    /// Stacks taken over by [`Runtime::swap`].
-    pub swaps: u64,
-}
-
-/// Per-task state after the last cycle, for monitoring.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct TaskReport {
-    /// Rows filled.
-    pub rows: usize,
-    /// Largest row activation.
-    pub activation: f64,
-    /// Composer statistics of the task's level.
-    pub stats: LevelStats,
-    /// The plugin's own residual (for example ‖e‖).
-    pub residual: f64,
-    /// The plugin's phase.
-    pub phase: u32,
-    /// The plugin's flags.
-    pub flags: u32,
-    /// True when the task ran this cycle.
-    pub ran: bool,
-    /// True when the task was dropped (permanently).
-    pub dropped: bool,
-}
-
-/// Why [`Runtime::swap`] refused a new stack (the old one keeps running).
-#[derive(Debug, thiserror::Error, PartialEq)]
-pub enum SwapError {
-    /// The running stack is in a latched safe stop.
-    #[error("stack swap refused: the running stack is in a safe stop (reset first)")]
-    Stopped,
-    /// The new stack drives other joints.
-    #[error(
-        "stack swap refused: the new stack's joints are [{found}], the running one's [{expected}]"
-    )]
-    Robot {
-        /// Joints of the running stack.
-        expected: String,
-        /// Joints of the new one.
-        found: String,
-    },
-    /// The caller cannot feed that many inputs.
-    #[error("stack swap refused: the new stack declares more than {0} inputs")]
-    Inputs(usize),
-    /// The new stack runs at another rate.
-    #[error(
-        "stack swap refused: the new stack runs at {found} Hz, the running one at {expected} Hz"
-    )]
-    Rate {
-        /// Rate of the running stack.
-        expected: f64,
-        /// Rate of the new one.
-        found: f64,
-    },
-}
-
-/// Why a cycle call itself was refused (programming errors of the caller).
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum CycleError {
-    /// `samples` must have one entry per input.
-    #[error("cycle got {got} samples but the stack declares {expected} inputs")]
-    SampleCount {
-        /// Inputs declared.
-        expected: usize,
-        /// Entries given.
-        got: usize,
-    },
-}
-
-// One per input, built once and never moved on the hot path: boxing the
-// extractors would only add an indirection.
-#[allow(clippy::large_enum_variant)]
-enum Perception {
-    None,
-    Skin {
-        extractor: ContactExtractor,
-        contacts: Vec<PsContact>,
-    },
-    Tof {
-        extractor: ObstacleExtractor,
-        obstacles: Vec<PsObstacle>,
-    },
-}
-
-struct InputState {
-    name: String,
-    kind: InputKind,
-    max_age: f64,
-    on_stale: OnStale,
-    last_sequence: Option<u64>,
-    /// Last refused sequence, so a refused sample offered every cycle is counted once.
-    last_refused: Option<u64>,
-    last_stamp: f64,
-    stale: bool,
-    perception: Perception,
-}
-
-struct TaskSlot {
-    name: String,
-    instance: TaskInstance,
-    form: TaskForm,
-    max_rows: usize,
-    uses: Vec<usize>,
-    on_error: OnError,
-    jacobian: Vec<f64>,
-    reference: Vec<f64>,
-    gradient: Vec<f64>,
-    activation: Vec<f64>,
-    contacts: Vec<PsContact>,
-    obstacles: Vec<PsObstacle>,
-    ps_inputs: Vec<PsInput>,
-    dropped: bool,
-    report: TaskReport,
-    /// Wall-clock time of the last `update`, ns.
-    ns: u64,
-}
-
-/// Host side of the Jacobian callback: the model and this cycle's frames.
-struct JacobianHost<'a> {
-    model: &'a RobotModel,
-    kin: &'a Kinematics,
-}
-
-unsafe extern "C" fn jacobian_service(
-    host: *const c_void,
-    link: u32,
-    point: *const f64,
-    out: PsMatrixMut,
-) -> PsStatus {
-    if host.is_null() || point.is_null() || out.ptr.is_null() {
-        return PS_ERR;
-    }
-    // SAFETY: `host` is the JacobianHost the runtime put in this cycle's
-    // context; `point` has 3 values (ABI contract).
-    let (h, p) = unsafe {
-        (
-            &*host.cast::<JacobianHost<'_>>(),
-            [*point, *point.add(1), *point.add(2)],
-        )
-    };
-    let n = h.model.dof();
-    let link = link as usize;
-    if link >= h.model.link_names().len()
-        || out.rows < 3
-        || out.cols != n
-        || !p.iter().all(|v| v.is_finite())
-    {
-        return PS_ERR;
-    }
-    let len = 2 * out.row_stride + n.saturating_sub(1) * out.col_stride + 1;
-    // SAFETY: the plugin promises `out` covers 3 × n elements with its strides.
-    let buf = unsafe { std::slice::from_raw_parts_mut(out.ptr, len) };
-    h.kin.point_jacobian(
-        h.model,
-        link,
-        &nalgebra::Vector3::new(p[0], p[1], p[2]),
-        buf,
-        out.row_stride,
-        out.col_stride,
-    );
-    PS_OK
-}
-
 /// A loaded stack, ready to run cycles.
 pub struct Runtime {
     stack: Stack,
     model: RobotModel,
     kin: Kinematics,
     frames: Vec<PsFrame>,
+    /// What each task is lent: copies of q, q̇ and the frames.
+    lent: Lent,
     inputs: Vec<InputState>,
     tasks: Vec<TaskSlot>,
     composer: Composer,
@@ -463,6 +193,13 @@ impl Runtime {
             _ => (&[], &[]),
         }
     }
+    /// Acquisition stamp (s, runtime clock) of input `index`'s last accepted
+    /// sample; `None` before the first.
+    pub fn input_stamp(&self, input: usize) -> Option<f64> {
+        self.inputs
+            .get(input)
+            .and_then(|i| i.last_sequence.map(|_| i.last_stamp))
+    }
     /// True when input `index` was stale on the last cycle.
     pub fn input_stale(&self, input: usize) -> bool {
         self.inputs.get(input).is_some_and(|i| i.stale)
@@ -523,7 +260,7 @@ impl Runtime {
 
     /// A human-readable description of a fault, naming the task or input.
     pub fn describe_fault(&self, fault: &Fault) -> String {
-        crate::monitor::Names::of(self).describe(fault)
+        Names::of(self).describe(fault)
     }
 
     /// Begin a safe stop (latched).
@@ -652,17 +389,7 @@ impl Runtime {
             return Ok(&self.command);
         }
         self.kin.update(&self.model, q);
-        for (dst, iso) in self.frames.iter_mut().zip(self.kin.frames()) {
-            let t = iso.translation.vector;
-            let r = iso.rotation.to_rotation_matrix();
-            let m = r.matrix();
-            dst.position = [t.x, t.y, t.z];
-            for i in 0..3 {
-                for j in 0..3 {
-                    dst.rotation[3 * i + j] = m[(i, j)];
-                }
-            }
-        }
+        copy_frames(&self.kin, &mut self.frames);
         let t_kin = Instant::now();
         self.stage_ns.0[Stage::Kinematics as usize] = ns_between(started, t_kin);
         self.update_inputs(time, start, samples);
@@ -686,418 +413,8 @@ impl Runtime {
         self.last_cycle_ns = ns_between(started, end);
         Ok(&self.command)
     }
-
-    fn update_inputs(&mut self, time: f64, start: f64, samples: &[Option<InputSample<'_>>]) {
-        let mut any_stale = false;
-        let mut stop = None;
-        for (i, (input, sample)) in self.inputs.iter_mut().zip(samples).enumerate() {
-            // A transport offers its latest sample every cycle until a newer
-            // one arrives: act on each sequence once, count each refusal once.
-            if let Some(s) = sample
-                && input.last_sequence != Some(s.sequence)
-                && input.last_refused != Some(s.sequence)
-            {
-                let refused = if input.last_sequence.is_some_and(|last| s.sequence < last) {
-                    Some(SampleFault::OutOfOrder)
-                } else if !s.stamp.is_finite()
-                    || s.stamp < input.last_stamp
-                    || s.stamp > time + 1e-9
-                    || time - s.stamp > input.max_age
-                {
-                    Some(SampleFault::BadStamp)
-                } else {
-                    None
-                };
-                let refused = refused.or_else(|| {
-                    process_sample(&mut input.perception, input.kind, s, &self.kin, &self.model)
-                        .err()
-                });
-                match refused {
-                    None => {
-                        input.last_sequence = Some(s.sequence);
-                        input.last_stamp = s.stamp;
-                    }
-                    Some(why) => {
-                        // The input's age stays that of the last accepted sample.
-                        input.last_refused = Some(s.sequence);
-                        self.faults.rejected_samples += 1;
-                        self.last_fault = Some(Fault::RejectedSample { input: i, why });
-                    }
-                }
-            }
-            let age = if input.last_sequence.is_some() {
-                time - input.last_stamp
-            } else {
-                f64::INFINITY
-            };
-            // Before the first sample, give the input max_age from the start.
-            let stale = if input.last_sequence.is_some() {
-                age > input.max_age
-            } else {
-                time - start > input.max_age
-            };
-            input.stale = stale;
-            if stale {
-                any_stale = true;
-                self.last_fault = Some(Fault::StaleInput { input: i, age });
-                if input.on_stale == OnStale::Stop {
-                    stop.get_or_insert(Fault::StaleInput { input: i, age });
-                }
-            }
-        }
-        if any_stale {
-            self.faults.stale_cycles += 1;
-        }
-        if let Some(f) = stop {
-            self.begin_stop(f);
-        }
-    }
-
-    fn run_tasks(&mut self, time: f64, q: &[f64], samples: &[Option<InputSample<'_>>]) {
-        let n = self.model.dof();
-        let jac_host = JacobianHost {
-            model: &self.model,
-            kin: &self.kin,
-        };
-        let qd = self.saturator.last();
-        let mut stop = None;
-        for (ti, slot) in self.tasks.iter_mut().enumerate() {
-            slot.report.ran = false;
-            slot.report.rows = 0;
-            slot.ns = 0;
-            if slot.dropped {
-                continue;
-            }
-            // A task whose input is stale with drop_task sits out while stale.
-            let blocked = slot
-                .uses
-                .iter()
-                .any(|&u| self.inputs[u].stale && self.inputs[u].on_stale == OnStale::DropTask);
-            if blocked {
-                continue;
-            }
-            slot.contacts.clear();
-            slot.obstacles.clear();
-            slot.ps_inputs.clear();
-            for &u in &slot.uses {
-                let input = &self.inputs[u];
-                match &input.perception {
-                    Perception::Skin { contacts, .. } => slot.contacts.extend_from_slice(contacts),
-                    Perception::Tof { obstacles, .. } => {
-                        slot.obstacles.extend_from_slice(obstacles)
-                    }
-                    Perception::None => {}
-                }
-                // Only an accepted sample's bytes reach a plugin: a refused one
-                // (replay, bad stamp, stale history) is withheld.
-                let (bytes, sequence) = match samples[u] {
-                    Some(s) if input.last_sequence == Some(s.sequence) => {
-                        (sample_bytes(&s.data), s.sequence)
-                    }
-                    _ => (&[][..], input.last_sequence.unwrap_or(0)),
-                };
-                slot.ps_inputs.push(PsInput {
-                    name: PsStr::new(&input.name),
-                    kind: input_kind_code(input.kind),
-                    fresh: u32::from(!input.stale),
-                    sequence,
-                    stamp_ns: (input.last_stamp.max(0.0) * 1e9) as u64,
-                    bytes: PsBytes {
-                        ptr: bytes.as_ptr(),
-                        len: bytes.len(),
-                    },
-                });
-            }
-            let ctx = PsContext {
-                struct_size: std::mem::size_of::<PsContext>(),
-                time,
-                dt: self.dt,
-                cycle: self.cycle,
-                q: PsSlice {
-                    ptr: q.as_ptr(),
-                    len: n,
-                },
-                qd: PsSlice {
-                    ptr: qd.as_ptr(),
-                    len: n,
-                },
-                frames: self.frames.as_ptr(),
-                links: self.frames.len(),
-                jacobian: Some(jacobian_service),
-                host: (&jac_host as *const JacobianHost<'_>).cast(),
-                contacts: slot.contacts.as_ptr(),
-                n_contacts: slot.contacts.len(),
-                obstacles: slot.obstacles.as_ptr(),
-                n_obstacles: slot.obstacles.len(),
-                inputs: slot.ps_inputs.as_ptr(),
-                n_inputs: slot.ps_inputs.len(),
-            };
-            let m = slot.max_rows;
-            let mut out = PsTaskOutput {
-                rows: 0,
-                reserved: 0,
-                jacobian: PsMatrixMut {
-                    ptr: slot.jacobian.as_mut_ptr(),
-                    rows: m,
-                    cols: n,
-                    row_stride: n,
-                    col_stride: 1,
-                },
-                reference: PsSliceMut {
-                    ptr: slot.reference.as_mut_ptr(),
-                    len: m,
-                },
-                gradient: PsSliceMut {
-                    ptr: slot.gradient.as_mut_ptr(),
-                    len: n,
-                },
-                activation: PsSliceMut {
-                    ptr: slot.activation.as_mut_ptr(),
-                    len: m,
-                },
-                residual: 0.0,
-                phase: 0,
-                flags: 0,
-            };
-            let t0 = Instant::now();
-            let result = slot.instance.update(&ctx, &mut out);
-            slot.ns = t0.elapsed().as_nanos() as u64;
-            let fault = match result {
-                Err(e) => {
-                    self.faults.task_errors += 1;
-                    Some(Fault::TaskError {
-                        task: ti,
-                        status: e.status,
-                    })
-                }
-                Ok(()) => match check_output(&out, slot, n) {
-                    Err(what) => {
-                        self.faults.bad_outputs += 1;
-                        Some(Fault::TaskOutput { task: ti, what })
-                    }
-                    Ok(()) => None,
-                },
-            };
-            if let Some(f) = fault {
-                self.last_fault = Some(f);
-                match slot.on_error {
-                    OnError::Stop => {
-                        stop.get_or_insert(f);
-                    }
-                    OnError::DropTask => {
-                        slot.dropped = true;
-                        slot.report.dropped = true;
-                    }
-                }
-                continue;
-            }
-            let rows = out.rows as usize;
-            slot.report.rows = rows;
-            slot.report.ran = true;
-            slot.report.residual = out.residual;
-            slot.report.phase = out.phase;
-            slot.report.flags = out.flags;
-            slot.report.activation = slot.activation[..rows].iter().copied().fold(0.0, f64::max);
-        }
-        if let Some(f) = stop {
-            self.begin_stop(f);
-        }
-    }
-
-    /// Composes and saturates; returns when the limits stage began.
-    fn compose(&mut self, q: &[f64]) -> Instant {
-        let n = self.model.dof();
-        self.composer.begin();
-        let rows = joint_limit_level(
-            self.saturator.config(),
-            q,
-            &mut self.jl_jacobian,
-            &mut self.jl_reference,
-            &mut self.jl_activation,
-        );
-        match self.composer.add(&Level::reference(
-            rows,
-            &self.jl_jacobian,
-            &self.jl_reference,
-            &self.jl_activation,
-        )) {
-            Ok(s) => self.jl_stats = s,
-            Err(_) => {
-                let now = Instant::now();
-                self.begin_stop(Fault::BadState);
-                self.decelerate();
-                return now;
-            }
-        }
-        let mut refused = None;
-        for (ti, slot) in self.tasks.iter_mut().enumerate() {
-            if !slot.report.ran {
-                continue;
-            }
-            let r = slot.report.rows;
-            let level = match slot.form {
-                TaskForm::Reference => Level::reference(
-                    r,
-                    &slot.jacobian[..r * n],
-                    &slot.reference[..r],
-                    &slot.activation[..r],
-                ),
-                TaskForm::Gradient => Level::gradient(
-                    r,
-                    &slot.jacobian[..r * n],
-                    &slot.gradient,
-                    &slot.activation[..r],
-                ),
-            };
-            match self.composer.add(&level) {
-                Ok(stats) => slot.report.stats = stats,
-                Err(_) => {
-                    // check_output already refused what the composer would; keep
-                    // the robot safe if the two ever disagree.
-                    self.faults.bad_outputs += 1;
-                    refused = Some(Fault::TaskOutput {
-                        task: ti,
-                        what: OutputFault::NonFiniteReference,
-                    });
-                    break;
-                }
-            }
-        }
-        if let Some(f) = refused {
-            self.begin_stop(f);
-        }
-        let limits = Instant::now();
-        if self.status != Status::Running {
-            self.decelerate();
-            return limits;
-        }
-        self.command.copy_from_slice(self.composer.qdot());
-        match self.saturator.apply(q, &mut self.command) {
-            Ok(report) => {
-                if report.saturated() {
-                    self.faults.saturated_cycles += 1;
-                }
-            }
-            Err(_) => {
-                self.command.copy_from_slice(self.saturator.last());
-                self.begin_stop(Fault::BadCommand);
-                self.decelerate();
-            }
-        }
-        limits
-    }
-
-    /// Safe-stop command: [`Saturator::brake`], within the acceleration and
-    /// (when known: `[robot] jerk_max`, the Franka table for a Panda) jerk
-    /// limits, then zero.
-    fn decelerate(&mut self) {
-        if self.saturator.brake(&mut self.command) && self.status == Status::Stopping {
-            self.status = Status::Stopped;
-        }
-    }
 }
 
 fn ns_between(from: Instant, to: Instant) -> u64 {
     to.saturating_duration_since(from).as_nanos() as u64
-}
-
-fn input_kind_code(kind: InputKind) -> u32 {
-    match kind {
-        InputKind::Tactile => priostack_abi::PS_INPUT_TACTILE,
-        InputKind::Tof => priostack_abi::PS_INPUT_TOF,
-        InputKind::JointState | InputKind::Bytes => priostack_abi::PS_INPUT_BYTES,
-    }
-}
-
-fn sample_bytes<'a>(data: &SampleData<'a>) -> &'a [u8] {
-    match *data {
-        // SAFETY: any initialised u16 slice is a valid byte slice of twice the
-        // length with alignment 1.
-        SampleData::Tactile(raw) => unsafe {
-            std::slice::from_raw_parts(raw.as_ptr().cast::<u8>(), std::mem::size_of_val(raw))
-        },
-        // The distances are the payload a task would want; status goes via perception.
-        SampleData::Tof { distance_mm, .. } => {
-            // SAFETY: as above.
-            unsafe {
-                std::slice::from_raw_parts(
-                    distance_mm.as_ptr().cast::<u8>(),
-                    std::mem::size_of_val(distance_mm),
-                )
-            }
-        }
-        SampleData::Bytes(b) => b,
-    }
-}
-
-fn process_sample(
-    perception: &mut Perception,
-    kind: InputKind,
-    sample: &InputSample<'_>,
-    kin: &Kinematics,
-    model: &RobotModel,
-) -> Result<(), SampleFault> {
-    match (perception, sample.data) {
-        (
-            Perception::Skin {
-                extractor,
-                contacts,
-            },
-            SampleData::Tactile(raw),
-        ) => extractor
-            .process(TactileFrameRef { raw }, kin.frames(), contacts)
-            .map(|_| ())
-            .map_err(|_| SampleFault::Malformed),
-        (
-            Perception::Tof {
-                extractor,
-                obstacles,
-            },
-            SampleData::Tof {
-                distance_mm,
-                status,
-            },
-        ) => extractor
-            .process(
-                TofFrameRef {
-                    distance_mm,
-                    status,
-                },
-                kin.frames(),
-                model.capsules(),
-                obstacles,
-            )
-            .map(|_| ())
-            .map_err(|_| SampleFault::Malformed),
-        (Perception::None, SampleData::Bytes(_))
-            if matches!(kind, InputKind::Bytes | InputKind::JointState) =>
-        {
-            Ok(())
-        }
-        _ => Err(SampleFault::Malformed),
-    }
-}
-
-fn check_output(out: &PsTaskOutput, slot: &TaskSlot, n: usize) -> Result<(), OutputFault> {
-    let rows = out.rows as usize;
-    if rows > slot.max_rows {
-        return Err(OutputFault::TooManyRows);
-    }
-    if !slot.jacobian[..rows * n].iter().all(|v| v.is_finite()) {
-        return Err(OutputFault::NonFiniteJacobian);
-    }
-    let finite = match slot.form {
-        TaskForm::Reference => slot.reference[..rows].iter().all(|v| v.is_finite()),
-        TaskForm::Gradient => slot.gradient.iter().all(|v| v.is_finite()),
-    };
-    if !finite {
-        return Err(OutputFault::NonFiniteReference);
-    }
-    if !slot.activation[..rows]
-        .iter()
-        .all(|a| (0.0..=1.0).contains(a))
-    {
-        return Err(OutputFault::BadActivation);
-    }
-    Ok(())
 }

@@ -6,10 +6,13 @@
 //! [`Plugin`], so a library stays mapped as long as anything created from it is
 //! alive, whatever order the host drops things in.
 
+pub use priostack_abi::Form;
 use priostack_abi::{
-    ABI_MAJOR, ENTRY_SYMBOL, LAYOUT_HASH, PS_FORM_GRADIENT, PS_FORM_REFERENCE, PS_OK, PsContext,
-    PsCreateInfo, PsErrorBuf, PsPluginTable, PsSlice, PsStatus, PsStr, PsTaskOutput, PsTaskShape,
+    ABI_MAJOR, ENTRY_SYMBOL, LAYOUT_HASH, PS_OK, PsContext, PsCreateInfo, PsErrorBuf,
+    PsPluginTable, PsSlice, PsStatus, PsStr, PsTaskOutput, PsTaskShape,
 };
+
+pub mod call;
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
@@ -275,15 +278,6 @@ pub fn find_plugin(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, LoadError> {
     })
 }
 
-/// Output form of a task, as reported at creation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum TaskForm {
-    /// Task-space reference through the pseudo-inverse.
-    Reference,
-    /// Joint-space vector through the projector.
-    Gradient,
-}
-
 /// What a task instance needs to be created; borrowed from the runtime.
 #[derive(Debug, Clone, Copy)]
 pub struct CreateArgs<'a> {
@@ -400,7 +394,7 @@ pub struct TaskInstance {
     reset: Option<priostack_abi::PsResetFn>,
     destroy: priostack_abi::PsDestroyFn,
     max_rows: usize,
-    form: TaskForm,
+    form: Form,
     error: Box<[u8]>,
     error_len: usize,
     // Keeps the library mapped while the instance exists.
@@ -480,10 +474,10 @@ impl TaskInstance {
                 message: "create returned OK but no instance".into(),
             });
         };
-        let form = match shape.form {
-            PS_FORM_REFERENCE => TaskForm::Reference,
-            PS_FORM_GRADIENT => TaskForm::Gradient,
-            other => {
+        let form = match Form::from_code(shape.form) {
+            Some(form) => form,
+            None => {
+                let other = shape.form;
                 // SAFETY: the instance came from this plugin's create.
                 unsafe { plugin.table.destroy.expect("checked")(instance.as_ptr()) };
                 return Err(CreateError::Shape {
@@ -512,7 +506,7 @@ impl TaskInstance {
         self.max_rows
     }
     /// Output form.
-    pub fn form(&self) -> TaskForm {
+    pub fn form(&self) -> Form {
         self.form
     }
     /// The plugin this instance came from.

@@ -10,9 +10,13 @@
 //! When the pool is empty (a slow consumer), the cycle drops the snapshot and
 //! counts it ([`MonitorTx::dropped`]); it never blocks.
 
+use crate::control::{AgeSummary, CycleView, Hook, SampleAges};
+pub use crate::cycle::Names;
 use crate::cycle::{CycleStats, Fault, Faults, Runtime, Status, TaskReport};
 use priostack_abi::{PsContact, PsObstacle};
 use serde_json::{Value, json};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Schema identifier carried by every monitoring message.
 pub const SCHEMA: &str = "priostack.monitor/1";
@@ -72,6 +76,9 @@ pub struct Snapshot {
     pub tasks: Vec<TaskReport>,
     /// Stale flag per input.
     pub stale: Vec<bool>,
+    /// Sample ages per input at command publication (empty when the
+    /// snapshot did not come from a control loop).
+    pub ages: Vec<AgeSummary>,
     /// Contacts (input index, contact), at most [`MAX_LISTED`] per input.
     pub contacts: Vec<(usize, PsContact)>,
     /// Obstacles (input index, obstacle), at most [`MAX_LISTED`] per input.
@@ -99,6 +106,7 @@ impl Snapshot {
             timing: CycleTimes::default(),
             tasks: Vec::with_capacity(rt.task_names().count()),
             stale: Vec::with_capacity(inputs),
+            ages: Vec::with_capacity(inputs),
             contacts: Vec::with_capacity(MAX_LISTED * inputs),
             obstacles: Vec::with_capacity(MAX_LISTED * inputs),
             q: Vec::with_capacity(n),
@@ -186,11 +194,20 @@ impl Snapshot {
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                json!({
+                let mut v = json!({
                     "name": names.inputs.get(i).map_or("?", |n| n.0.as_str()),
                     "kind": names.inputs.get(i).map_or("?", |n| n.1.as_str()),
                     "stale": s,
-                })
+                });
+                if let Some(a) = self.ages.get(i) {
+                    v["age_ms"] = json!({
+                        "p50": finite(a.p50_ms),
+                        "p99": finite(a.p99_ms),
+                        "max": finite(a.max_ms),
+                        "count": a.count,
+                    });
+                }
+                v
             })
             .collect();
         let input_name = |i: usize| names.inputs.get(i).map_or("?", |n| n.0.as_str());
@@ -267,98 +284,32 @@ fn finite(v: f64) -> Value {
     if v.is_finite() { json!(v) } else { Value::Null }
 }
 
-/// Names the monitoring thread needs to render snapshots (copied once).
-#[derive(Clone, Debug, Default)]
-pub struct Names {
-    /// (task, plugin, plugin version) in priority order.
-    pub tasks: Vec<(String, String, String)>,
-    /// (input, kind).
-    pub inputs: Vec<(String, String)>,
-    /// Robot link names by index.
-    pub links: Vec<String>,
-    /// `max_age_ms` per input (for stale-input messages).
-    pub max_age_ms: Vec<f64>,
-}
-
-impl Names {
-    /// The names of `rt`'s stack.
-    pub fn of(rt: &Runtime) -> Names {
-        Names {
-            tasks: rt
-                .task_plugins_versions()
-                .map(|(t, p, v)| (t.to_owned(), p.to_owned(), v.to_owned()))
-                .collect(),
-            inputs: rt
-                .input_names()
-                .zip(rt.input_kinds())
-                .map(|(n, k)| (n.to_owned(), k.as_str().to_owned()))
-                .collect(),
-            links: rt.model().link_names().to_vec(),
-            max_age_ms: rt
-                .input_names()
-                .map(|n| rt.stack().inputs[n].max_age_ms)
-                .collect(),
-        }
-    }
-
-    /// A human-readable description of `fault`, naming the task or input.
-    pub fn describe(&self, fault: &Fault) -> String {
-        let task = |i: usize| {
-            self.tasks.get(i).map_or_else(
-                || format!("task #{i}"),
-                |(t, p, v)| format!("task `{t}` (plugin {p} {v})"),
-            )
-        };
-        let input = |i: usize| {
-            self.inputs
-                .get(i)
-                .map_or_else(|| format!("input #{i}"), |(n, _)| format!("input `{n}`"))
-        };
-        match *fault {
-            Fault::TaskError { task: t, status } => {
-                let kind = if status == priostack_abi::PS_ERR_PANIC {
-                    "panicked"
-                } else {
-                    "failed"
-                };
-                format!("{}: update {kind} (status {status})", task(t))
-            }
-            Fault::TaskOutput { task: t, what } => {
-                format!("{}: output rejected: {what:?}", task(t))
-            }
-            Fault::StaleInput { input: i, age } => {
-                let max = self.max_age_ms.get(i).copied().unwrap_or(0.0);
-                if age.is_finite() {
-                    format!(
-                        "{}: stale ({:.0} ms old, max_age_ms = {max:.0})",
-                        input(i),
-                        age * 1e3
-                    )
-                } else {
-                    format!("{}: no sample received (max_age_ms = {max:.0})", input(i))
-                }
-            }
-            Fault::RejectedSample { input: i, why } => {
-                format!("{}: sample refused: {why:?}", input(i))
-            }
-            Fault::BadState => "joint state not finite or of the wrong length".into(),
-            Fault::BadCommand => "composed command not finite".into(),
-            Fault::Requested => "stop requested".into(),
-            Fault::Overruns { consecutive } => {
-                format!("{consecutive} consecutive cycle overruns (limits.max_overruns)")
-            }
-        }
-    }
-}
-
 /// The cycle thread's end of the monitoring channel.
 pub struct MonitorTx {
     free: rtrb::Consumer<Box<Snapshot>>,
     full: rtrb::Producer<Box<Snapshot>>,
     every: u64,
     countdown: u64,
-    dropped: u64,
-    sent: u64,
+    counters: MonitorCounters,
+}
+
+/// Snapshots sent and dropped, readable from any thread while the cycle
+/// thread owns the [`MonitorTx`].
+#[derive(Clone, Debug, Default)]
+pub struct MonitorCounters {
+    sent: Arc<AtomicU64>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl MonitorCounters {
+    /// Snapshots sent.
+    pub fn sent(&self) -> u64 {
+        self.sent.load(Ordering::Relaxed)
+    }
+    /// Snapshots dropped because the consumer was behind.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
 }
 
 /// The monitoring thread's end.
@@ -387,8 +338,7 @@ pub fn channel(rt: &Runtime, rate_hz: f64, depth: usize) -> (MonitorTx, MonitorR
             full: full_tx,
             every,
             countdown: 0,
-            dropped: 0,
-            sent: 0,
+            counters: MonitorCounters::default(),
         },
         MonitorRx {
             free: free_tx,
@@ -403,6 +353,17 @@ impl MonitorTx {
     /// fills and sends a snapshot. Never blocks, never allocates. Returns
     /// whether a snapshot was sent.
     pub fn offer(&mut self, rt: &Runtime, q: &[f64], timing: impl FnOnce() -> CycleTimes) -> bool {
+        self.offer_with(rt, q, timing, &[])
+    }
+
+    /// [`MonitorTx::offer`] with the control loop's per-input sample ages.
+    pub fn offer_with(
+        &mut self,
+        rt: &Runtime,
+        q: &[f64],
+        timing: impl FnOnce() -> CycleTimes,
+        ages: &[SampleAges],
+    ) -> bool {
         if self.countdown > 0 {
             self.countdown -= 1;
             return false;
@@ -411,18 +372,24 @@ impl MonitorTx {
         match self.free.pop() {
             Ok(mut snap) => {
                 snap.fill(rt, q, timing());
-                snap.dropped = self.dropped;
+                snap.ages.clear();
+                snap.ages.extend(
+                    ages.iter()
+                        .take(snap.ages.capacity())
+                        .map(SampleAges::summary),
+                );
+                snap.dropped = self.counters.dropped();
                 // Cannot fail: at most `depth` boxes exist and this one came
                 // out of `free`, so `full` has room for it.
                 if self.full.push(snap).is_err() {
-                    self.dropped += 1;
+                    self.counters.dropped.fetch_add(1, Ordering::Relaxed);
                     return false;
                 }
-                self.sent += 1;
+                self.counters.sent.fetch_add(1, Ordering::Relaxed);
                 true
             }
             Err(_) => {
-                self.dropped += 1;
+                self.counters.dropped.fetch_add(1, Ordering::Relaxed);
                 false
             }
         }
@@ -430,17 +397,36 @@ impl MonitorTx {
 
     /// Snapshots dropped because the consumer was behind.
     pub fn dropped(&self) -> u64 {
-        self.dropped
+        self.counters.dropped()
     }
 
     /// Snapshots sent.
     pub fn sent(&self) -> u64 {
-        self.sent
+        self.counters.sent()
+    }
+
+    /// The counters, to read them after a control loop took this end.
+    pub fn counters(&self) -> MonitorCounters {
+        self.counters.clone()
     }
 
     /// Cycles between snapshots.
     pub fn every(&self) -> u64 {
         self.every
+    }
+}
+
+/// A control loop's monitoring: a snapshot every `every` cycles, with the
+/// loop's cycle times and sample ages.
+impl Hook for MonitorTx {
+    fn after_cycle(&mut self, cycle: &CycleView<'_>) {
+        let s = cycle.stats;
+        self.offer_with(
+            cycle.runtime,
+            cycle.q,
+            || CycleTimes::from_stats(&s.cycle, s.last_cycle_ns, s.overruns),
+            &s.ages,
+        );
     }
 }
 

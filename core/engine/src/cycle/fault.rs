@@ -1,0 +1,247 @@
+//! What can go wrong in a cycle, the counters monitoring reports, and the
+//! names faults are described with. No allocation: a [`Fault`] holds
+//! indices, and [`Names::describe`] renders it off the cycle.
+
+use super::Runtime;
+use crate::compose::LevelStats;
+pub use crate::host::call::OutputFault;
+use priostack_abi::PsStatus;
+
+/// What went wrong (no allocation: names are looked up when rendering).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fault {
+    /// A plugin's update returned an error status or panicked.
+    TaskError {
+        /// Task index.
+        task: usize,
+        /// Status code.
+        status: PsStatus,
+    },
+    /// A plugin filled more rows than its shape, or a non-finite / out-of-range value.
+    TaskOutput {
+        /// Task index.
+        task: usize,
+        /// What was wrong.
+        what: OutputFault,
+    },
+    /// A plugin wrote into the joint positions, velocities or link frames it
+    /// was lent (read-only by the ABI contract). Its copy was discarded; what
+    /// the runtime and other tasks see is unchanged.
+    InputsWritten {
+        /// Task index.
+        task: usize,
+    },
+    /// An input is older than its `max_age_ms`.
+    StaleInput {
+        /// Input index.
+        input: usize,
+        /// Its age, seconds (infinite when never received).
+        age: f64,
+    },
+    /// A sample was refused (out of order, replayed, wrong size, bad values).
+    RejectedSample {
+        /// Input index.
+        input: usize,
+        /// Why.
+        why: SampleFault,
+    },
+    /// Joint positions given to the cycle are not finite or of the wrong length.
+    BadState,
+    /// The composed command was not finite.
+    BadCommand,
+    /// Stop requested by the caller.
+    Requested,
+    /// `limits.max_overruns` consecutive cycles started late.
+    Overruns {
+        /// Consecutive overruns when the stop began.
+        consecutive: u32,
+    },
+}
+
+/// Kinds of refused samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SampleFault {
+    /// Sequence number not newer than the last accepted one.
+    OutOfOrder,
+    /// Timestamp older than the last accepted one, in the future, or already
+    /// older than the input's `max_age_ms` when it arrived (history a late
+    /// subscriber must not act on).
+    BadStamp,
+    /// Payload does not match the input's kind or calibration.
+    Malformed,
+}
+
+/// Fault counters, for monitoring.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Faults {
+    /// Plugin errors and panics.
+    pub task_errors: u64,
+    /// Rejected plugin outputs.
+    pub bad_outputs: u64,
+    /// Cycles with at least one stale input.
+    pub stale_cycles: u64,
+    /// Refused samples.
+    pub rejected_samples: u64,
+    /// Cycles where the saturator changed the command.
+    pub saturated_cycles: u64,
+    /// Safe stops begun.
+    pub safe_stops: u64,
+    /// Cycles that started more than a period late (see [`Runtime::note_tick`]).
+    pub overruns: u64,
+    /// Stacks taken over by [`Runtime::swap`].
+    pub swaps: u64,
+}
+
+/// Per-task state after the last cycle, for monitoring.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TaskReport {
+    /// Rows filled.
+    pub rows: usize,
+    /// Largest row activation.
+    pub activation: f64,
+    /// Composer statistics of the task's level.
+    pub stats: LevelStats,
+    /// The plugin's own residual (for example ‖e‖).
+    pub residual: f64,
+    /// The plugin's phase.
+    pub phase: u32,
+    /// The plugin's flags.
+    pub flags: u32,
+    /// True when the task ran this cycle.
+    pub ran: bool,
+    /// True when the task was dropped (permanently).
+    pub dropped: bool,
+}
+
+/// Why [`Runtime::swap`] refused a new stack (the old one keeps running).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SwapError {
+    /// The running stack is in a latched safe stop.
+    #[error("stack swap refused: the running stack is in a safe stop (reset first)")]
+    Stopped,
+    /// The new stack drives other joints.
+    #[error(
+        "stack swap refused: the new stack's joints are [{found}], the running one's [{expected}]"
+    )]
+    Robot {
+        /// Joints of the running stack.
+        expected: String,
+        /// Joints of the new one.
+        found: String,
+    },
+    /// The caller cannot feed that many inputs.
+    #[error("stack swap refused: the new stack declares more than {0} inputs")]
+    Inputs(usize),
+    /// The new stack runs at another rate.
+    #[error(
+        "stack swap refused: the new stack runs at {found} Hz, the running one at {expected} Hz"
+    )]
+    Rate {
+        /// Rate of the running stack.
+        expected: f64,
+        /// Rate of the new one.
+        found: f64,
+    },
+}
+
+/// Why a cycle call itself was refused (programming errors of the caller).
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum CycleError {
+    /// `samples` must have one entry per input.
+    #[error("cycle got {got} samples but the stack declares {expected} inputs")]
+    SampleCount {
+        /// Inputs declared.
+        expected: usize,
+        /// Entries given.
+        got: usize,
+    },
+}
+
+/// The names faults (and monitoring snapshots) are rendered with, copied
+/// once from a runtime so that rendering never touches it.
+#[derive(Clone, Debug, Default)]
+pub struct Names {
+    /// (task, plugin, plugin version) in priority order.
+    pub tasks: Vec<(String, String, String)>,
+    /// (input, kind).
+    pub inputs: Vec<(String, String)>,
+    /// Robot link names by index.
+    pub links: Vec<String>,
+    /// `max_age_ms` per input (for stale-input messages).
+    pub max_age_ms: Vec<f64>,
+}
+
+impl Names {
+    /// The names of `rt`'s stack.
+    pub fn of(rt: &Runtime) -> Names {
+        Names {
+            tasks: rt
+                .task_plugins_versions()
+                .map(|(t, p, v)| (t.to_owned(), p.to_owned(), v.to_owned()))
+                .collect(),
+            inputs: rt
+                .input_names()
+                .zip(rt.input_kinds())
+                .map(|(n, k)| (n.to_owned(), k.as_str().to_owned()))
+                .collect(),
+            links: rt.model().link_names().to_vec(),
+            max_age_ms: rt
+                .input_names()
+                .map(|n| rt.stack().inputs[n].max_age_ms)
+                .collect(),
+        }
+    }
+
+    /// A human-readable description of `fault`, naming the task or input.
+    pub fn describe(&self, fault: &Fault) -> String {
+        let task = |i: usize| {
+            self.tasks.get(i).map_or_else(
+                || format!("task #{i}"),
+                |(t, p, v)| format!("task `{t}` (plugin {p} {v})"),
+            )
+        };
+        let input = |i: usize| {
+            self.inputs
+                .get(i)
+                .map_or_else(|| format!("input #{i}"), |(n, _)| format!("input `{n}`"))
+        };
+        match *fault {
+            Fault::TaskError { task: t, status } => {
+                let kind = if status == priostack_abi::PS_ERR_PANIC {
+                    "panicked"
+                } else {
+                    "failed"
+                };
+                format!("{}: update {kind} (status {status})", task(t))
+            }
+            Fault::TaskOutput { task: t, what } => {
+                format!("{}: output rejected: {what:?}", task(t))
+            }
+            Fault::InputsWritten { task: t } => format!(
+                "{}: wrote into the joint state or link frames it was lent (read-only)",
+                task(t)
+            ),
+            Fault::StaleInput { input: i, age } => {
+                let max = self.max_age_ms.get(i).copied().unwrap_or(0.0);
+                if age.is_finite() {
+                    format!(
+                        "{}: stale ({:.0} ms old, max_age_ms = {max:.0})",
+                        input(i),
+                        age * 1e3
+                    )
+                } else {
+                    format!("{}: no sample received (max_age_ms = {max:.0})", input(i))
+                }
+            }
+            Fault::RejectedSample { input: i, why } => {
+                format!("{}: sample refused: {why:?}", input(i))
+            }
+            Fault::BadState => "joint state not finite or of the wrong length".into(),
+            Fault::BadCommand => "composed command not finite".into(),
+            Fault::Requested => "stop requested".into(),
+            Fault::Overruns { consecutive } => {
+                format!("{consecutive} consecutive cycle overruns (limits.max_overruns)")
+            }
+        }
+    }
+}
