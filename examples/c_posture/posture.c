@@ -13,7 +13,7 @@
  * variants of this plugin (another ABI major, a wrong layout hash, a truncated
  * table) and check that the host refuses them before calling any function.
  */
-#include "priostack_abi.h"
+#include "priostack_plugin.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -37,19 +37,6 @@ typedef struct {
     double *mid;
 } Posture;
 
-static void set_error(PsErrorBuf e, const char *msg) {
-    size_t n = strlen(msg);
-    if (e.ptr == NULL || e.len == NULL) return;
-    if (n > e.cap) n = e.cap;
-    memcpy(e.ptr, msg, n);
-    *e.len = n;
-}
-
-static PsStr str(const char *s) {
-    PsStr v = {(const uint8_t *)s, strlen(s)};
-    return v;
-}
-
 /* Optional marker so tests can prove a refused plugin never ran: built with
  * -DPOSTURE_MARKER_FILE='"path"', create() appends a line to that file. */
 static void mark_called(const char *what) {
@@ -67,20 +54,20 @@ static void mark_called(const char *what) {
 static PsStatus posture_create(const PsCreateInfo *info, PsTaskShape *shape, void **instance, PsErrorBuf err) {
     mark_called("create");
     if (info->struct_size < sizeof(PsCreateInfo)) {
-        set_error(err, "posture_c: host PsCreateInfo too small");
+        ps_set_error(err, "posture_c: host PsCreateInfo too small");
         return PS_ERR;
     }
     double gain = 0.0, weight = 1.0;
-    if (info->param_f64 == NULL || info->param_f64(info->params, str("gain"), &gain) != PS_OK) {
-        set_error(err, "posture_c: params need a number `gain`");
+    if (info->param_f64 == NULL || info->param_f64(info->params, ps_str("gain"), &gain) != PS_OK) {
+        ps_set_error(err, "posture_c: params need a number `gain`");
         return PS_ERR_PARAMS;
     }
     if (!isfinite(gain) || gain <= 0.0) {
-        set_error(err, "posture_c: `gain` must be finite and > 0");
+        ps_set_error(err, "posture_c: `gain` must be finite and > 0");
         return PS_ERR_PARAMS;
     }
-    if (info->param_f64(info->params, str("weight"), &weight) == PS_OK && !(weight >= 0.0 && weight <= 1.0)) {
-        set_error(err, "posture_c: `weight` must be in [0, 1]");
+    if (info->param_f64(info->params, ps_str("weight"), &weight) == PS_OK && !(weight >= 0.0 && weight <= 1.0)) {
+        ps_set_error(err, "posture_c: `weight` must be in [0, 1]");
         return PS_ERR_PARAMS;
     }
     Posture *p = calloc(1, sizeof *p);
@@ -106,7 +93,7 @@ static PsStatus posture_create(const PsCreateInfo *info, PsTaskShape *shape, voi
 static PsStatus posture_update(void *instance, const PsContext *ctx, PsTaskOutput *out, PsErrorBuf err) {
     Posture *p = (Posture *)instance;
     if (ctx->q.len != p->dof) {
-        set_error(err, "posture_c: q has the wrong length");
+        ps_set_error(err, "posture_c: q has the wrong length");
         return PS_ERR_INPUT;
     }
     double e2 = 0.0;

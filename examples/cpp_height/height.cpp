@@ -1,4 +1,4 @@
-// A C++ task against priostack_abi.h only: hold the tip link at a height.
+// A C++ task against the C headers only: hold the tip link at a height.
 //
 // Reference form, one row: J = e_zᵀ J_p(tip origin) (the z row of the tip's
 // position Jacobian, from the host's Jacobian service), ẋ = gain (z* − z).
@@ -15,7 +15,7 @@
 //
 // Build: c++ -std=c++17 -shared -fPIC -O2 -I ../../core/abi/include -o libheight_cpp.so height.cpp
 
-#include "priostack_abi.h"
+#include "priostack_plugin.h"
 
 #include <cmath>
 #include <cstring>
@@ -26,22 +26,12 @@
 
 namespace {
 
-void set_error(PsErrorBuf e, const char *msg) noexcept {
-    if (e.ptr == nullptr || e.len == nullptr) return;
-    std::size_t n = std::strlen(msg);
-    if (n > e.cap) n = e.cap;
-    std::memcpy(e.ptr, msg, n);
-    *e.len = n;
-}
-
-PsStr str(const char *s) noexcept { return PsStr{reinterpret_cast<const uint8_t *>(s), std::strlen(s)}; }
-
 class Height {
   public:
     Height(const PsCreateInfo &info) : dof_(info.dof), tip_(info.tip_link), jac_(3 * info.dof) {
-        if (info.param_f64 == nullptr || info.param_f64(info.params, str("gain"), &gain_) != PS_OK)
+        if (info.param_f64 == nullptr || info.param_f64(info.params, ps_str("gain"), &gain_) != PS_OK)
             throw std::invalid_argument("height_cpp: params need a number `gain`");
-        if (info.param_f64(info.params, str("height"), &height_) != PS_OK)
+        if (info.param_f64(info.params, ps_str("height"), &height_) != PS_OK)
             throw std::invalid_argument("height_cpp: params need a number `height`");
         if (!std::isfinite(gain_) || gain_ <= 0.0)
             throw std::invalid_argument("height_cpp: `gain` must be finite and > 0");
@@ -50,13 +40,13 @@ class Height {
 
     PsStatus update(const PsContext &ctx, PsTaskOutput &out, PsErrorBuf err) noexcept {
         if (ctx.links <= tip_ || ctx.jacobian == nullptr) {
-            set_error(err, "height_cpp: no tip frame or no Jacobian service");
+            ps_set_error(err, "height_cpp: no tip frame or no Jacobian service");
             return PS_ERR_INPUT;
         }
         const PsFrame &tip = ctx.frames[tip_];
         PsMatrixMut view{jac_.data(), 3, dof_, dof_, 1};
         if (ctx.jacobian(ctx.host, tip_, tip.position, view) != PS_OK) {
-            set_error(err, "height_cpp: the Jacobian service refused the tip");
+            ps_set_error(err, "height_cpp: the Jacobian service refused the tip");
             return PS_ERR_INPUT;
         }
         for (uint32_t c = 0; c < dof_; c++)
@@ -81,7 +71,7 @@ extern "C" PsStatus height_create(const PsCreateInfo *info, PsTaskShape *shape, 
                                   PsErrorBuf err) {
     try {
         if (info->struct_size < sizeof(PsCreateInfo)) {
-            set_error(err, "height_cpp: host PsCreateInfo too small");
+            ps_set_error(err, "height_cpp: host PsCreateInfo too small");
             return PS_ERR;
         }
         *instance = new Height(*info);
@@ -89,13 +79,13 @@ extern "C" PsStatus height_create(const PsCreateInfo *info, PsTaskShape *shape, 
         shape->form = PS_FORM_REFERENCE;
         return PS_OK;
     } catch (const std::invalid_argument &e) {
-        set_error(err, e.what());
+        ps_set_error(err, e.what());
         return PS_ERR_PARAMS;
     } catch (const std::exception &e) {
-        set_error(err, e.what());
+        ps_set_error(err, e.what());
         return PS_ERR_PANIC;
     } catch (...) {
-        set_error(err, "height_cpp: unknown exception in create");
+        ps_set_error(err, "height_cpp: unknown exception in create");
         return PS_ERR_PANIC;
     }
 }
@@ -104,7 +94,7 @@ extern "C" PsStatus height_update(void *instance, const PsContext *ctx, PsTaskOu
     try {
         return static_cast<Height *>(instance)->update(*ctx, *out, err);
     } catch (...) {
-        set_error(err, "height_cpp: exception in update");
+        ps_set_error(err, "height_cpp: exception in update");
         return PS_ERR_PANIC;
     }
 }

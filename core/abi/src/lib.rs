@@ -501,6 +501,48 @@ pub const fn layout_hash() -> u64 {
     h
 }
 
+impl PsTaskOutput {
+    /// An empty output (0 rows, no flags) over host buffers for up to
+    /// `max_rows` rows of a `dof`-joint robot: `jacobian` row-major
+    /// `max_rows × dof`, `reference` and `activation` `max_rows` values,
+    /// `gradient` `dof` values.
+    pub const fn over(
+        max_rows: usize,
+        dof: usize,
+        jacobian: *mut f64,
+        reference: *mut f64,
+        gradient: *mut f64,
+        activation: *mut f64,
+    ) -> PsTaskOutput {
+        PsTaskOutput {
+            rows: 0,
+            reserved: 0,
+            jacobian: PsMatrixMut {
+                ptr: jacobian,
+                rows: max_rows,
+                cols: dof,
+                row_stride: dof,
+                col_stride: 1,
+            },
+            reference: PsSliceMut {
+                ptr: reference,
+                len: max_rows,
+            },
+            gradient: PsSliceMut {
+                ptr: gradient,
+                len: dof,
+            },
+            activation: PsSliceMut {
+                ptr: activation,
+                len: max_rows,
+            },
+            residual: 0.0,
+            phase: 0,
+            flags: 0,
+        }
+    }
+}
+
 impl PsStr {
     /// A view of a static or borrowed string.
     pub const fn new(s: &str) -> Self {

@@ -19,7 +19,6 @@ use priostack_alloc_count as alloc_count;
 use priostack_engine::config::Stack;
 use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
 use priostack_engine::cycle::{Runtime, Stage, Status};
-use priostack_sim::{Scene, SimConfig, SimPlant};
 use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -63,18 +62,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let stack = Stack::load(&t.stack)?;
     let rate = stack.robot.rate_hz;
     let runtime = Runtime::new(stack)?;
-    let config = SimConfig {
-        seed: t.seed,
-        dt: runtime.dt(),
-        joint_damping: t.joint_damping,
-        ..SimConfig::default()
-    };
-    let plant = SimPlant::new(
-        &runtime,
-        Scene::load(&t.scene)?,
-        t.start as usize - 1,
-        config,
-    )?;
+    let plant = t.world.plant(&runtime)?;
     let subs = plant.subscribers(&runtime);
     let cmd = plant.command_publisher();
     let mut lp = ControlLoop::new(

@@ -37,6 +37,7 @@ pub struct NewPluginArgs {
 }
 
 const HEADER: &str = include_str!("../../abi/include/priostack_abi.h");
+const PLUGIN_HEADER: &str = include_str!("../../abi/include/priostack_plugin.h");
 
 /// Check a plugin name.
 pub fn valid_name(name: &str) -> bool {
@@ -64,6 +65,7 @@ pub fn files(name: &str, lang: Lang, sdk: &Path) -> Vec<(String, String)> {
             (format!("{name}.c"), fill(C_SRC)),
             ("test.c".into(), fill(C_TEST)),
             ("include/priostack_abi.h".into(), HEADER.into()),
+            ("include/priostack_plugin.h".into(), PLUGIN_HEADER.into()),
             ("Makefile".into(), fill(C_MAKE)),
             ("CMakeLists.txt".into(), fill(C_CMAKE)),
             ("stack.toml".into(), fill(STACK)),
@@ -260,7 +262,7 @@ See priostack's docs/PLUGIN_GUIDE.md.
 const C_SRC: &str = r#"/* {{name}}: drives one joint towards a target position (a template to edit).
  * Reference form, one row: J = e_j^T, reference = -gain (q_j - target).
  * Params: gain (required), joint (index, default 0), target (rad, default 0). */
-#include "priostack_abi.h"
+#include "priostack_plugin.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -271,33 +273,20 @@ typedef struct {
     double gain, target;
 } Task;
 
-static void set_error(PsErrorBuf e, const char *msg) {
-    size_t n = strlen(msg);
-    if (e.ptr == NULL || e.len == NULL) return;
-    if (n > e.cap) n = e.cap;
-    memcpy(e.ptr, msg, n);
-    *e.len = n;
-}
-
-static PsStr str(const char *s) {
-    PsStr v = {(const uint8_t *)s, strlen(s)};
-    return v;
-}
-
 static PsStatus task_create(const PsCreateInfo *info, PsTaskShape *shape, void **instance, PsErrorBuf err) {
     double gain = 0.0, joint = 0.0, target = 0.0;
     if (info->struct_size < sizeof(PsCreateInfo) || info->param_f64 == NULL) {
-        set_error(err, "{{name}}: host too old");
+        ps_set_error(err, "{{name}}: host too old");
         return PS_ERR;
     }
-    if (info->param_f64(info->params, str("gain"), &gain) != PS_OK || !(gain > 0.0) || !isfinite(gain)) {
-        set_error(err, "{{name}}: params need a finite `gain` > 0");
+    if (info->param_f64(info->params, ps_str("gain"), &gain) != PS_OK || !(gain > 0.0) || !isfinite(gain)) {
+        ps_set_error(err, "{{name}}: params need a finite `gain` > 0");
         return PS_ERR_PARAMS;
     }
-    info->param_f64(info->params, str("joint"), &joint);
-    info->param_f64(info->params, str("target"), &target);
+    info->param_f64(info->params, ps_str("joint"), &joint);
+    info->param_f64(info->params, ps_str("target"), &target);
     if (!(joint >= 0.0 && joint < (double)info->dof) || !isfinite(target)) {
-        set_error(err, "{{name}}: `joint` must be a joint index and `target` finite");
+        ps_set_error(err, "{{name}}: `joint` must be a joint index and `target` finite");
         return PS_ERR_PARAMS;
     }
     Task *t = calloc(1, sizeof *t);
@@ -315,7 +304,7 @@ static PsStatus task_create(const PsCreateInfo *info, PsTaskShape *shape, void *
 static PsStatus task_update(void *instance, const PsContext *ctx, PsTaskOutput *out, PsErrorBuf err) {
     Task *t = (Task *)instance;
     if (ctx->q.len != t->dof) {
-        set_error(err, "{{name}}: q has the wrong length");
+        ps_set_error(err, "{{name}}: q has the wrong length");
         return PS_ERR_INPUT;
     }
     for (uint32_t c = 0; c < t->dof; c++) out->jacobian.ptr[c * out->jacobian.col_stride] = (c == t->joint) ? 1.0 : 0.0;

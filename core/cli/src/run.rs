@@ -18,7 +18,6 @@ use priostack_engine::cycle::Runtime;
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::monitor::{self, MonitorCounters};
 use priostack_engine::wire;
-use priostack_sim::{Scene, SimConfig, SimPlant};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -75,19 +74,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     )?;
     let rate = runtime.stack().robot.rate_hz;
     let (lp, plant) = if args.in_process {
-        let t = &args.target;
-        let config = SimConfig {
-            seed: t.seed,
-            dt: runtime.dt(),
-            joint_damping: t.joint_damping,
-            ..SimConfig::default()
-        };
-        let plant = SimPlant::new(
-            &runtime,
-            Scene::load(&t.scene)?,
-            t.start as usize - 1,
-            config,
-        )?;
+        let plant = args.target.world.plant(&runtime)?;
         let subs = plant.subscribers(&runtime);
         let cmd = plant.command_publisher();
         let trigger = OnState::paced(rate, Duration::from_secs(1));

@@ -4,14 +4,16 @@
 use crate::plot;
 use anyhow::Result;
 use priostack_engine::config::{PerceptionSection, Stack};
+use priostack_engine::cycle::Runtime;
 use priostack_sim::experiment::{self, RunSpec};
+use priostack_sim::{Scene, SimConfig, SimPlant};
 use std::path::{Path, PathBuf};
 
-/// The stack and the simulated world it runs in (shared by `sim` and `run`).
-#[derive(clap::Args, Debug)]
-pub struct Target {
-    /// Stack file.
-    pub stack: PathBuf,
+/// The simulated world: scene, start pose, sensor noise and the arm's
+/// contact admittance (shared by `sim`, `run --in-process`, `bench`,
+/// `experiment` and `sim-robot`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct World {
     /// Scene file (obstacles and start poses).
     #[arg(long, default_value = "configs/scenes/pick_place.toml")]
     pub scene: PathBuf,
@@ -25,6 +27,38 @@ pub struct Target {
     /// push the arm back by contact torque / damping (`inf`: kinematic arm).
     #[arg(long, default_value_t = 20.0)]
     pub joint_damping: f64,
+}
+
+/// The stack and the simulated world it runs in.
+#[derive(clap::Args, Debug)]
+pub struct Target {
+    /// Stack file.
+    pub stack: PathBuf,
+    #[command(flatten)]
+    pub world: World,
+}
+
+impl World {
+    /// The simulator configuration these flags give, at the stack's period.
+    pub fn sim_config(&self, dt: f64) -> SimConfig {
+        SimConfig {
+            seed: self.seed,
+            dt,
+            joint_damping: self.joint_damping,
+            ..SimConfig::default()
+        }
+    }
+
+    /// The built-in simulator as an in-memory plant for `runtime`: these
+    /// flags' scene, start pose, seed and damping.
+    pub fn plant(&self, runtime: &Runtime) -> Result<SimPlant> {
+        Ok(SimPlant::new(
+            runtime,
+            Scene::load(&self.scene)?,
+            self.start as usize - 1,
+            self.sim_config(runtime.dt()),
+        )?)
+    }
 }
 
 /// Arguments of `priostack sim`.
@@ -58,12 +92,12 @@ pub fn run(args: &SimArgs) -> Result<()> {
     let t = &args.target;
     let spec = RunSpec {
         stack: t.stack.clone(),
-        scene: t.scene.clone(),
-        start: t.start as usize - 1,
-        seed: t.seed,
+        scene: t.world.scene.clone(),
+        start: t.world.start as usize - 1,
+        seed: t.world.seed,
         timeout: args.timeout,
         record_every: 10,
-        joint_damping: t.joint_damping,
+        joint_damping: t.world.joint_damping,
     };
     let result = match &args.record {
         None => experiment::run(&spec, |_| {})?,
@@ -80,7 +114,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         }
     };
     println!("stack:      {}", result.stack_name);
-    println!("start:      {}  seed: {}", t.start, t.seed);
+    println!("start:      {}  seed: {}", t.world.start, t.world.seed);
     println!("t:          {:.2} s", result.t);
     println!("t_c:        {:.2} s", result.t_c);
     println!("mean ‖e‖:   {:.4} m", result.mean_e);
@@ -94,7 +128,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
     if let Some(f) = &result.failure {
         println!("failure:    {f}");
     }
-    let stem = format!("{}_start{}_seed{}", result.stack_name, t.start, t.seed);
+    let stem = format!(
+        "{}_start{}_seed{}",
+        result.stack_name, t.world.start, t.world.seed
+    );
     plot::write_run(&result, d_bar(&t.stack), &args.out, &stem)?;
     println!(
         "figure:     {}",

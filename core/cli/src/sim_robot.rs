@@ -6,6 +6,7 @@
 //! `--command-timeout-ms`) its [`CommandWatchdog`] brakes the arm to a stop
 //! within the acceleration limits, as a robot's own watchdog would.
 
+use crate::sim::World;
 use crate::wiring::{self, ZenohArgs};
 use anyhow::{Context, Result, bail};
 use priostack_engine::config::{InputKind, Stack, Transport};
@@ -13,32 +14,22 @@ use priostack_engine::cycle::{CommandWatchdog, Pacer, acceleration_limits};
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::robot::RobotModel;
 use priostack_engine::wire::{self, AlignedBuf, Message, MsgType, Stamper};
+use priostack_sim::Scene;
 use priostack_sim::lockstep::simulator_for;
-use priostack_sim::{Scene, SimConfig};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Arguments of `priostack sim-robot`.
 #[derive(clap::Args, Debug)]
 pub struct SimRobotArgs {
-    /// Scene file (obstacles and start poses).
-    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
-    pub scene: PathBuf,
-    /// Start pose, 1-based.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-    pub start: u64,
+    #[command(flatten)]
+    pub world: World,
     /// Transport of every topic (default: what the stack declares per topic).
     #[arg(long, value_enum)]
     pub transport: Option<TransportArg>,
     /// The stack whose robot, calibrations and topics are simulated.
     #[arg(long, default_value = "configs/stacks/proxy_tact.toml")]
     pub stack: PathBuf,
-    /// Seed of the simulated sensor noise.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Damping of the contact admittance, N·m·s/rad (`inf`: kinematic arm).
-    #[arg(long, default_value_t = 20.0)]
-    pub joint_damping: f64,
     /// Commands older than this are not applied (the arm holds still).
     #[arg(long, default_value_t = 20.0)]
     pub command_timeout_ms: f64,
@@ -93,14 +84,9 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
     let qdd_max = acceleration_limits(&stack, &model)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.stack.display()))?;
     let dt = 1.0 / stack.robot.rate_hz;
-    let scene = Scene::load(&args.scene)?;
-    let config = SimConfig {
-        seed: args.seed,
-        dt,
-        joint_damping: args.joint_damping,
-        ..SimConfig::default()
-    };
-    let mut sim = simulator_for(&stack, model, scene, args.start as usize - 1, config)?;
+    let scene = Scene::load(&args.world.scene)?;
+    let config = args.world.sim_config(dt);
+    let mut sim = simulator_for(&stack, model, scene, args.world.start as usize - 1, config)?;
 
     let mut io = wiring::Endpoints::new("sim-robot", &args.zenoh, stack.zenoh.config.as_deref())?;
     let find = |kind: InputKind| stack.inputs.values().find(|i| i.kind == kind);
@@ -157,8 +143,8 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         stack.robot.urdf.display(),
         dof,
         stack.robot.rate_hz,
-        args.scene.display(),
-        args.start,
+        args.world.scene.display(),
+        args.world.start,
         state_in.topic
     );
     let mut longest = Duration::ZERO;

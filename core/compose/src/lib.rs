@@ -167,38 +167,42 @@ pub struct Level<'a> {
 }
 
 impl<'a> Level<'a> {
-    /// A reference-form level.
-    pub fn reference(
+    /// A level of `form` whose `values` are its reference (`rows` entries)
+    /// or its gradient (`dof` entries).
+    pub fn new(
+        form: Form,
         rows: usize,
         jacobian: &'a [f64],
-        reference: &'a [f64],
+        values: &'a [f64],
         activation: &'a [f64],
     ) -> Level<'a> {
+        let (reference, gradient) = match form {
+            Form::Reference => (values, &[][..]),
+            Form::Gradient => (&[][..], values),
+        };
         Level {
-            form: Form::Reference,
+            form,
             rows,
             jacobian,
             reference,
-            gradient: &[],
+            gradient,
             activation,
         }
     }
 
-    /// A gradient-form level.
-    pub fn gradient(
+    /// A reference-form level.
+    pub fn reference(
         rows: usize,
         jacobian: &'a [f64],
-        gradient: &'a [f64],
+        xdot: &'a [f64],
         activation: &'a [f64],
-    ) -> Level<'a> {
-        Level {
-            form: Form::Gradient,
-            rows,
-            jacobian,
-            reference: &[],
-            gradient,
-            activation,
-        }
+    ) -> Self {
+        Level::new(Form::Reference, rows, jacobian, xdot, activation)
+    }
+
+    /// A gradient-form level.
+    pub fn gradient(rows: usize, jacobian: &'a [f64], v: &'a [f64], activation: &'a [f64]) -> Self {
+        Level::new(Form::Gradient, rows, jacobian, v, activation)
     }
 }
 

@@ -277,14 +277,9 @@ impl Saturator {
         let (mut sp, mut jp) = (1.0_f64, None);
         for i in 0..n {
             let v = sv * qdot[i];
-            let dist = if v > 0.0 {
-                c.q_max[i] - q[i]
-            } else if v < 0.0 {
-                q[i] - c.q_min[i]
-            } else {
+            let Some(vmax) = self.braking_limit(i, q[i], v) else {
                 continue;
             };
-            let vmax = braking_speed(c.qdd_max[i], dist, self.dt);
             if v.abs() > vmax {
                 let s = vmax / v.abs();
                 if s < sp {
@@ -320,14 +315,9 @@ impl Saturator {
         let mut braking_joint = None;
         for i in 0..n {
             let v = qdot[i];
-            let dist = if v > 0.0 {
-                c.q_max[i] - q[i]
-            } else if v < 0.0 {
-                q[i] - c.q_min[i]
-            } else {
+            let Some(vmax) = self.braking_limit(i, q[i], v) else {
                 continue;
             };
-            let vmax = braking_speed(c.qdd_max[i], dist, self.dt);
             if v.abs() > vmax {
                 let floor = if self.last[i] * v > 0.0 {
                     self.last[i].abs() - c.qdd_max[i] * self.dt
@@ -348,6 +338,20 @@ impl Saturator {
             acceleration_joint: ja,
             braking_joint,
         })
+    }
+
+    /// The fastest joint `i` at `q` may move with velocity `v`'s sign and still
+    /// stop before the limit it moves toward; `None` for `v = 0`.
+    fn braking_limit(&self, i: usize, q: f64, v: f64) -> Option<f64> {
+        let c = &self.cfg;
+        let dist = if v > 0.0 {
+            c.q_max[i] - q
+        } else if v < 0.0 {
+            q - c.q_min[i]
+        } else {
+            return None;
+        };
+        Some(braking_speed(c.qdd_max[i], dist, self.dt))
     }
 
     /// The last command returned by [`apply`](Self::apply) (or set by [`reset`](Self::reset)).

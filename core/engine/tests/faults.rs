@@ -10,6 +10,7 @@ use common::{build_c_posture, plugin_dir, repo, temp_dir};
 use priostack_engine::compose::{franka_panda_jerk_max, franka_panda_limits};
 use priostack_engine::config::Stack;
 use priostack_engine::cycle::{Fault, InputSample, Runtime, SampleData, SampleFault, Status, Tick};
+use priostack_engine::perception::CalibrationFile;
 use std::path::Path;
 
 const READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];

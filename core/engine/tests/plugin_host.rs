@@ -9,42 +9,29 @@ mod common;
 use common::{build_c_posture, plugin, temp_dir};
 use priostack_abi::{PsContext, PsMatrixMut, PsSlice, PsSliceMut, PsTaskOutput};
 use priostack_engine::host::{CreateArgs, Form, LoadError, Plugin, TaskInstance};
+use priostack_engine::robot::RobotModel;
 use std::path::Path;
 
-struct Robot {
-    links: Vec<String>,
-    joints: Vec<String>,
-    q_min: Vec<f64>,
-    q_max: Vec<f64>,
-    qd_max: Vec<f64>,
-}
-
-fn robot() -> Robot {
-    Robot {
-        links: (0..9).map(|i| format!("l{i}")).collect(),
-        joints: (0..7).map(|i| format!("j{i}")).collect(),
-        q_min: vec![-1.0, -2.0, -1.0, -3.0, -1.0, 0.0, -1.0],
-        q_max: vec![1.0, 2.0, 1.0, -0.1, 1.0, 3.0, 1.0],
-        qd_max: vec![2.0; 7],
-    }
+/// The Panda of `configs/robots/panda.urdf`.
+fn robot() -> RobotModel {
+    RobotModel::from_urdf_file(
+        &common::repo().join("configs/robots/panda.urdf"),
+        "panda_link0",
+        "panda_tcp",
+    )
+    .expect("the shipped Panda URDF")
 }
 
 fn create(
     plugin: std::sync::Arc<Plugin>,
-    r: &Robot,
+    r: &RobotModel,
     text: &str,
     params: &toml::Value,
 ) -> Result<TaskInstance, String> {
     TaskInstance::create(
         plugin,
         &CreateArgs {
-            dof: 7,
-            link_names: &r.links,
-            joint_names: &r.joints,
-            tip_link: 8,
-            q_min: &r.q_min,
-            q_max: &r.q_max,
-            qd_max: &r.qd_max,
+            robot: r,
             rate_hz: 1000.0,
             task_name: "t",
             stack_path: Path::new("stack.toml"),
@@ -154,7 +141,7 @@ fn c_plugin_runs_and_reads_params_through_the_host() {
     res.unwrap();
     assert_eq!(rows, 7);
     for i in 0..7 {
-        let mid = 0.5 * (r.q_min[i] + r.q_max[i]);
+        let mid = 0.5 * (r.limits().q_min[i] + r.limits().q_max[i]);
         assert!(
             (b.reference[i] + 2.0 * (q[i] - mid)).abs() < 1e-12,
             "row {i}"

@@ -9,6 +9,7 @@
 //!
 //! Run with `cargo bench -p priostack-engine --bench perception`.
 
+use priostack_perception::CalibrationFile;
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -89,7 +89,8 @@ pub mod skin;
 pub mod tof;
 
 pub use calibration::{
-    CalibrationError, Location, SkinCalibration, SkinPatch, Taxel, TofCalibration, TofSensor,
+    CalibrationError, CalibrationFile, LinkIndex, Location, SkinCalibration, SkinPatch, Taxel,
+    TofCalibration, TofSensor,
 };
 pub use dbscan::Dbscan;
 pub use skin::{ContactExtractor, SkinParams};

@@ -1,4 +1,5 @@
 use super::*;
+use crate::CalibrationFile;
 use nalgebra::{Translation3, UnitQuaternion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,4 +1,5 @@
 use super::*;
+use crate::CalibrationFile;
 use crate::{TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TOF_STATUS_VALID_LARGE_PULSE};
 use nalgebra::{Translation3, UnitQuaternion};
 use parry3d_f64::query::PointQuery;

@@ -1,6 +1,7 @@
 //! The perception hot path (`ContactExtractor::process`,
 //! `ObstacleExtractor::process`) allocates nothing after construction.
 
+use priostack_perception::CalibrationFile;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::{Path, PathBuf};

@@ -65,6 +65,29 @@ struct Instance<T> {
     poisoned: bool,
 }
 
+impl<T> Instance<T> {
+    /// The status of a caught call: its error's message, or the panic's
+    /// (which poisons the instance until a successful reset).
+    fn status(
+        &mut self,
+        result: std::thread::Result<Result<(), crate::TaskError>>,
+        error: PsErrorBuf,
+    ) -> PsStatus {
+        match result {
+            Ok(Ok(())) => PS_OK,
+            Ok(Err(e)) => {
+                write_error(error, e.message());
+                PS_ERR
+            }
+            Err(payload) => {
+                self.poisoned = true;
+                write_error(error, panic_message(payload.as_ref()));
+                PS_ERR_PANIC
+            }
+        }
+    }
+}
+
 /// Copy a message into the host's error buffer, truncated on a char boundary.
 fn write_error(buf: PsErrorBuf, message: &str) {
     if buf.ptr.is_null() || buf.len.is_null() {
@@ -209,18 +232,7 @@ unsafe extern "C" fn update_shim<T: Task>(
         };
         inst.task.update(&ctx, &mut out)
     }));
-    match result {
-        Ok(Ok(())) => PS_OK,
-        Ok(Err(e)) => {
-            write_error(error, e.message());
-            PS_ERR
-        }
-        Err(payload) => {
-            inst.poisoned = true;
-            write_error(error, panic_message(payload.as_ref()));
-            PS_ERR_PANIC
-        }
-    }
+    inst.status(result, error)
 }
 
 unsafe extern "C" fn reset_shim<T: Task>(instance: *mut c_void, error: PsErrorBuf) -> PsStatus {
@@ -229,21 +241,12 @@ unsafe extern "C" fn reset_shim<T: Task>(instance: *mut c_void, error: PsErrorBu
     }
     // SAFETY: `instance` came from create_shim::<T>.
     let inst = unsafe { &mut *instance.cast::<Instance<T>>() };
-    match catch_unwind(AssertUnwindSafe(|| inst.task.reset())) {
-        Ok(Ok(())) => {
-            inst.poisoned = false;
-            PS_OK
-        }
-        Ok(Err(e)) => {
-            write_error(error, e.message());
-            PS_ERR
-        }
-        Err(payload) => {
-            inst.poisoned = true;
-            write_error(error, panic_message(payload.as_ref()));
-            PS_ERR_PANIC
-        }
+    let result = catch_unwind(AssertUnwindSafe(|| inst.task.reset()));
+    let status = inst.status(result, error);
+    if status == PS_OK {
+        inst.poisoned = false;
     }
+    status
 }
 
 unsafe extern "C" fn destroy_shim<T: Task>(instance: *mut c_void) {

@@ -145,6 +145,13 @@ mod tests {
     }
 
     #[test]
+    fn an_error_after_a_non_ascii_comment_points_where_an_editor_shows_it() {
+        let text = "# Ünïcödé — ✓ “params”\n[[task]]\nname = \"ü\"\nparams = { gain = \"fast\", activation = { on = 1.0, full = 2.0 } }\n";
+        let e = parse_params::<P>(text, Path::new("s.toml"), 0, "ü").unwrap_err();
+        assert_eq!(e.location.line_col(), Some((4, 19)), "{e}");
+    }
+
+    #[test]
     fn missing_params_means_empty_table() {
         #[derive(Deserialize)]
         struct Opt {

@@ -7,8 +7,8 @@
 //! the engine's tests and the conformance testkit.)
 
 use crate::abi::{
-    PS_ERR, PS_OK, PsContact, PsContext, PsFrame, PsMatrixMut, PsObstacle, PsSlice, PsSliceMut,
-    PsStatus, PsTaskOutput,
+    PS_ERR, PS_OK, PsContact, PsContext, PsFrame, PsMatrixMut, PsObstacle, PsSlice, PsStatus,
+    PsTaskOutput,
 };
 use crate::{Context, Form, Output, Setup, Shape, Task, TaskError, parse_params};
 use std::ffi::c_void;
@@ -185,32 +185,14 @@ impl<T: Task> Harness<T> {
             inputs: std::ptr::null(),
             n_inputs: 0,
         };
-        let mut raw_out = PsTaskOutput {
-            rows: 0,
-            reserved: 0,
-            jacobian: PsMatrixMut {
-                ptr: self.jac.as_mut_ptr(),
-                rows: m,
-                cols: n,
-                row_stride: n,
-                col_stride: 1,
-            },
-            reference: PsSliceMut {
-                ptr: self.reference.as_mut_ptr(),
-                len: m,
-            },
-            gradient: PsSliceMut {
-                ptr: self.gradient.as_mut_ptr(),
-                len: n,
-            },
-            activation: PsSliceMut {
-                ptr: self.activation.as_mut_ptr(),
-                len: m,
-            },
-            residual: 0.0,
-            phase: 0,
-            flags: 0,
-        };
+        let mut raw_out = PsTaskOutput::over(
+            m,
+            n,
+            self.jac.as_mut_ptr(),
+            self.reference.as_mut_ptr(),
+            self.gradient.as_mut_ptr(),
+            self.activation.as_mut_ptr(),
+        );
         {
             // SAFETY: every pointer above borrows live buffers of the stated sizes.
             let ctx = unsafe { Context::from_raw(&raw_ctx, n) };

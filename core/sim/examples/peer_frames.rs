@@ -11,6 +11,7 @@
 //!
 //! `cargo run --release -p priostack-sim --example peer_frames -- OUT.json [FROM] [TO] [STACK]`
 
+use priostack_engine::perception::CalibrationFile;
 use std::path::{Path, PathBuf};
 
 use priostack_engine::config::{InputKind, PerceptionSection, Stack};

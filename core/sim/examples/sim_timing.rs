@@ -2,6 +2,7 @@
 //! `cargo run --release -p priostack-sim --example sim_timing`.
 //! Not a benchmark harness: it prints wall-clock averages for the report.
 
+use priostack_engine::perception::CalibrationFile;
 use std::path::PathBuf;
 use std::time::Instant;
 

@@ -12,6 +12,7 @@ use crate::{Scene, SimConfig, SimError, Simulator};
 use priostack_abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
 use priostack_engine::config::{InputKind, Stack};
 use priostack_engine::cycle::{InputSample, Runtime, SampleData, Status};
+use priostack_engine::perception::CalibrationFile;
 use priostack_engine::perception::{SkinCalibration, TofCalibration};
 use priostack_engine::robot::RobotModel;
 use priostack_engine::wire::{self, AlignedBuf, Stamper};

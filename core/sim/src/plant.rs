@@ -17,7 +17,7 @@ use crate::{Scene, SimConfig, Simulator};
 use priostack_engine::config::InputKind;
 use priostack_engine::cycle::Runtime;
 use priostack_engine::io::{
-    PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+    Fill, PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
 };
 use priostack_engine::wire::{self, AlignedBuf, Message, MsgType, Stamper};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -247,12 +247,7 @@ struct PlantCommand {
 }
 
 impl Publisher for PlantCommand {
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError> {
-        self.check_len(len)?;
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
         let msg = self.buf.fill_with(len, fill);
         let mut plant = self.shared.lock().unwrap_or_else(|e| e.into_inner());
         match wire::decode(msg, MsgType::JointCommand) {

@@ -306,6 +306,15 @@ mod tests {
     }
 
     #[test]
+    fn an_error_after_a_non_ascii_comment_points_where_an_editor_shows_it() {
+        // Multi-byte characters before the error: the old scene loader sliced
+        // the text at a byte offset inside one of them.
+        let text = "# Ünïcödé — ✓ “boxes” ✓✓✓\n[[box]]\nname = \"é\"\ncenter = [0, 0, 0]\nhalf_extents = [0.1, -0.2, 0.3]\n";
+        let (line, column, message) = err_at(text);
+        assert_eq!((line, column), (5, 16), "{message}");
+    }
+
+    #[test]
     fn parses_boxes_waypoints_starts_in_order() {
         let s = parse(
             "[[box]]\nname = \"a\"\ncenter = [1, 2, 3]\nhalf_extents = [0.1, 0.2, 0.3]\n\

@@ -5,6 +5,7 @@ mod common;
 
 use common::{repo, runtime, runtime_from, temp_dir};
 use nalgebra::Point3;
+use priostack_engine::perception::CalibrationFile;
 use priostack_engine::perception::SkinCalibration;
 use priostack_engine::robot::Kinematics;
 use priostack_sim::experiment::{self, RunSpec};

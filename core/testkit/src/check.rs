@@ -210,17 +210,10 @@ impl Conformance {
         stack_text: &str,
         params: Option<&toml::Value>,
     ) -> Result<TaskInstance, ConformanceError> {
-        let limits = model.limits();
         TaskInstance::create(
             plugin.clone(),
             &CreateArgs {
-                dof: model.dof(),
-                link_names: model.link_names(),
-                joint_names: model.joint_names(),
-                tip_link: model.tip(),
-                q_min: &limits.q_min,
-                q_max: &limits.q_max,
-                qd_max: &limits.qd_max,
+                robot: model,
                 rate_hz: 1000.0,
                 task_name: "conformance",
                 stack_path: &self.stack_path,

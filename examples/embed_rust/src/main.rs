@@ -10,7 +10,7 @@ use priostack_engine::config::{InputKind, Stack};
 use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
 use priostack_engine::cycle::Runtime;
 use priostack_engine::io::{
-    PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+    PortInfo, Fill, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
 };
 use priostack_engine::wire::{self, AlignedBuf, Message, MsgType, Stamper};
 use std::sync::{Arc, Mutex};
@@ -85,12 +85,7 @@ struct Motor {
 }
 
 impl Publisher for Motor {
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError> {
-        self.check_len(len)?;
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
         let msg = self.buf.fill_with(len, fill);
         if let Ok((_, Message::JointCommand { qdot, .. })) =
             wire::decode(msg, MsgType::JointCommand)

@@ -10,7 +10,7 @@
 
 use crate::TransportUnderTest;
 use priostack_wire::port::local::{self, LocalPublisher, LocalSubscriber};
-use priostack_wire::port::{PortInfo, Publisher, SendError, Subscriber};
+use priostack_wire::port::{Fill, PortInfo, Publisher, SendError, Subscriber};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -62,12 +62,7 @@ struct Handle {
 }
 
 impl Publisher for Handle {
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError> {
-        self.check_len(len)?;
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
         if !*self.subscribed.lock().expect("poisoned") {
             return Ok(());
         }

@@ -32,7 +32,7 @@ use std::time::Duration;
 
 use criterion::Criterion;
 use iceoryx2::prelude::*;
-use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, SERVICE};
+use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber};
 use priostack_transport_conformance::bench;
 use priostack_wire::port::SampleData;
 use priostack_wire::port::{InputPort, Publisher};
@@ -106,19 +106,10 @@ fn benches(c: &mut Criterion, dir: &Path) {
     };
 
     let raw_service = |what: &str| {
-        let name = ServiceName::new(&format!("priostack-bench/{pid}/{what}")).expect("name");
+        // The ports' own service settings, so that raw and ours meet the
+        // same shared-memory layout.
         let service = node
-            .node()
-            .service_builder(&name)
-            .publish_subscribe::<[u8]>()
-            .payload_alignment(Alignment::new(SERVICE.payload_alignment).expect("power of two"))
-            .history_size(SERVICE.history_size)
-            .subscriber_max_buffer_size(SERVICE.subscriber_max_buffer_size)
-            .subscriber_max_borrowed_samples(SERVICE.subscriber_max_borrowed_samples)
-            .max_publishers(SERVICE.max_publishers)
-            .max_subscribers(SERVICE.max_subscribers)
-            .enable_safe_overflow(true)
-            .open_or_create()
+            .service(&format!("priostack-bench/{pid}/{what}"))
             .expect("service");
         let publisher = service
             .publisher_builder()

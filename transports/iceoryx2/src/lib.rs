@@ -25,7 +25,7 @@ use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use priostack_wire::ALIGN;
 use priostack_wire::port::{
-    PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+    Fill, PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
 };
 
 /// The iceoryx2 service flavour: inter-process, with thread-safe ports
@@ -152,7 +152,10 @@ impl Iox2Node {
         &self.node
     }
 
-    fn service(&self, topic: &str) -> Result<PortFactory<Svc, [u8], ()>, Iox2Error> {
+    /// The publish-subscribe service of `topic` with priostack's settings
+    /// ([`SERVICE`]), opened or created (after cleaning up dead nodes). Raw
+    /// iceoryx2 code that must meet priostack's ports uses this too.
+    pub fn service(&self, topic: &str) -> Result<PortFactory<Svc, [u8], ()>, Iox2Error> {
         // A killed peer may still be registered in the service; this keeps
         // its slot from blocking a restarted publisher.
         self.cleanup_dead_nodes();
@@ -334,12 +337,7 @@ impl Iox2Publisher {
 }
 
 impl Publisher for Iox2Publisher {
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError> {
-        self.check_len(len)?;
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
         // `loan_slice` zero-fills so that `fill`, safe code, only ever sees
         // initialised bytes; `publish` (a finished message, what the runtime
         // and sim-robot send) skips the fill with one copy into an
@@ -353,8 +351,7 @@ impl Publisher for Iox2Publisher {
         Ok(())
     }
 
-    fn publish(&mut self, msg: &[u8]) -> Result<(), SendError> {
-        self.check_len(msg.len())?;
+    fn send(&mut self, msg: &[u8]) -> Result<(), SendError> {
         // One copy into the uninitialised loan, as a hand-written iceoryx2
         // publisher does.
         let sample = self

@@ -16,7 +16,7 @@
 
 use priostack_wire::AlignedBuf;
 use priostack_wire::port::{
-    PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+    Fill, PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
 };
 use std::cell::UnsafeCell;
 use std::path::PathBuf;
@@ -382,12 +382,7 @@ impl ZPublisher {
 }
 
 impl Publisher for ZPublisher {
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError> {
-        self.check_len(len)?;
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
         let msg = self.buf.fill_with(len, fill);
         self.publisher
             .put(msg)

@@ -261,3 +261,16 @@ fn interleaved_sections_name_the_innermost() {
     assert_eq!(context, "[composer]");
     assert!(message.contains("invalid type"), "{message}");
 }
+
+#[test]
+fn an_error_after_a_non_ascii_comment_points_where_an_editor_shows_it() {
+    let tail = "# Ünïcödé — ✓ “quoted” comment\n[[task]]\nname = \"a\"\nplugin = \"a\"\n[limits]\nvelocity_scale = 1.5\n";
+    let (loc, _, message) = invalid(tail);
+    let text = format!("{HEAD}{tail}");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("velocity_scale"))
+        .unwrap()
+        + 1;
+    assert_eq!((loc.line, loc.column), (line, 18), "{message}");
+}

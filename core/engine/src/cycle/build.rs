@@ -10,6 +10,7 @@ use crate::config::{InputKind, Location, PerceptionSection, PluginRef, Projector
 use crate::host::{
     CreateArgs, CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path,
 };
+use crate::perception::CalibrationFile;
 use crate::perception::{
     CalibrationError, ContactExtractor, ObstacleExtractor, SkinCalibration, SkinParams,
     TofCalibration, TofParams,
@@ -242,13 +243,7 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
         let instance = TaskInstance::create(
             plugin,
             &CreateArgs {
-                dof: n,
-                link_names: model.link_names(),
-                joint_names: model.joint_names(),
-                tip_link: model.tip(),
-                q_min: &limits.q_min,
-                q_max: &limits.q_max,
-                qd_max: &limits.qd_max,
+                robot: &model,
                 rate_hz: stack.robot.rate_hz,
                 task_name: &task.name,
                 stack_path: &stack.path,

@@ -11,7 +11,7 @@ use crate::compose::{ComposeError, Form, Level};
 use crate::robot::{Kinematics, RobotModel};
 use priostack_abi::{
     PS_ERR, PS_OK, PsContact, PsContext, PsFrame, PsInput, PsMatrixMut, PsObstacle, PsSlice,
-    PsSliceMut, PsStatus, PsTaskOutput,
+    PsStatus, PsTaskOutput,
 };
 use std::ffi::c_void;
 
@@ -208,33 +208,14 @@ impl OutputBuffers {
     /// A fresh output view of these buffers (rows 0, flags 0), valid until
     /// `self` is moved or dropped.
     pub fn output(&mut self) -> PsTaskOutput {
-        let (m, n) = (self.max_rows, self.dof);
-        PsTaskOutput {
-            rows: 0,
-            reserved: 0,
-            jacobian: PsMatrixMut {
-                ptr: self.jacobian.as_mut_ptr(),
-                rows: m,
-                cols: n,
-                row_stride: n,
-                col_stride: 1,
-            },
-            reference: PsSliceMut {
-                ptr: self.reference.as_mut_ptr(),
-                len: m,
-            },
-            gradient: PsSliceMut {
-                ptr: self.gradient.as_mut_ptr(),
-                len: n,
-            },
-            activation: PsSliceMut {
-                ptr: self.activation.as_mut_ptr(),
-                len: m,
-            },
-            residual: 0.0,
-            phase: 0,
-            flags: 0,
-        }
+        PsTaskOutput::over(
+            self.max_rows,
+            self.dof,
+            self.jacobian.as_mut_ptr(),
+            self.reference.as_mut_ptr(),
+            self.gradient.as_mut_ptr(),
+            self.activation.as_mut_ptr(),
+        )
     }
 
     /// True when no guard word changed: the plugin wrote only inside the
@@ -256,12 +237,17 @@ impl OutputBuffers {
     /// # Panics
     /// If `rows > max_rows`.
     pub fn level(&self, form: Form, rows: usize) -> Level<'_> {
-        let j = &self.jacobian[..rows * self.dof];
-        let a = &self.activation[..rows];
-        match form {
-            Form::Reference => Level::reference(rows, j, &self.reference[..rows], a),
-            Form::Gradient => Level::gradient(rows, j, &self.gradient[..self.dof], a),
-        }
+        let values = match form {
+            Form::Reference => &self.reference[..rows],
+            Form::Gradient => &self.gradient[..self.dof],
+        };
+        Level::new(
+            form,
+            rows,
+            &self.jacobian[..rows * self.dof],
+            values,
+            &self.activation[..rows],
+        )
     }
 
     /// Checks what a plugin wrote into these buffers through `out`: its

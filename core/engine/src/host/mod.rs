@@ -6,6 +6,7 @@
 //! [`Plugin`], so a library stays mapped as long as anything created from it is
 //! alive, whatever order the host drops things in.
 
+use crate::robot::RobotModel;
 pub use priostack_abi::Form;
 use priostack_abi::{
     ABI_MAJOR, ENTRY_SYMBOL, LAYOUT_HASH, PS_OK, PsContext, PsCreateInfo, PsErrorBuf,
@@ -281,20 +282,8 @@ pub fn find_plugin(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, LoadError> {
 /// What a task instance needs to be created; borrowed from the runtime.
 #[derive(Debug, Clone, Copy)]
 pub struct CreateArgs<'a> {
-    /// Joint count.
-    pub dof: usize,
-    /// Link names (index = link index).
-    pub link_names: &'a [String],
-    /// Joint names.
-    pub joint_names: &'a [String],
-    /// End-effector link index.
-    pub tip_link: usize,
-    /// Lower position limits.
-    pub q_min: &'a [f64],
-    /// Upper position limits.
-    pub q_max: &'a [f64],
-    /// Velocity limits.
-    pub qd_max: &'a [f64],
+    /// The robot: joint and link names, limits, tip link.
+    pub robot: &'a RobotModel,
     /// Control rate.
     pub rate_hz: f64,
     /// Task name.
@@ -409,8 +398,10 @@ impl TaskInstance {
     /// Create an instance of `plugin` for one task of the stack.
     pub fn create(plugin: Arc<Plugin>, args: &CreateArgs<'_>) -> Result<TaskInstance, CreateError> {
         let strs = |v: &[String]| v.iter().map(|s| PsStr::new(s)).collect::<Vec<_>>();
-        let links = strs(args.link_names);
-        let joints = strs(args.joint_names);
+        let robot = args.robot;
+        let limits = robot.limits();
+        let links = strs(robot.link_names());
+        let joints = strs(robot.joint_names());
         let inputs = strs(args.inputs);
         let stack_path = args.stack_path.to_string_lossy();
         let slice = |s: &[f64]| PsSlice {
@@ -419,15 +410,15 @@ impl TaskInstance {
         };
         let info = PsCreateInfo {
             struct_size: std::mem::size_of::<PsCreateInfo>(),
-            dof: args.dof as u32,
+            dof: robot.dof() as u32,
             links: links.len() as u32,
             link_names: links.as_ptr(),
             joint_names: joints.as_ptr(),
-            tip_link: args.tip_link as u32,
+            tip_link: robot.tip() as u32,
             reserved: 0,
-            q_min: slice(args.q_min),
-            q_max: slice(args.q_max),
-            qd_max: slice(args.qd_max),
+            q_min: slice(&limits.q_min),
+            q_max: slice(&limits.q_max),
+            qd_max: slice(&limits.qd_max),
             rate_hz: args.rate_hz,
             task_name: PsStr::new(args.task_name),
             stack_path: PsStr::new(&stack_path),
@@ -520,23 +511,10 @@ impl TaskInstance {
         ctx: &PsContext,
         out: &mut PsTaskOutput,
     ) -> Result<(), UpdateError<'_>> {
-        self.error_len = 0;
-        let buf = PsErrorBuf {
-            ptr: self.error.as_mut_ptr(),
-            cap: self.error.len(),
-            len: &mut self.error_len,
-        };
+        let (update, instance) = (self.update, self.instance.as_ptr());
         // SAFETY: the instance is live; ctx and out are valid for the call and
         // sized from this instance's shape by the caller.
-        let status = unsafe { (self.update)(self.instance.as_ptr(), ctx, out, buf) };
-        if status == PS_OK {
-            Ok(())
-        } else {
-            Err(UpdateError {
-                status,
-                message: self.message(),
-            })
-        }
+        self.call(|buf| unsafe { update(instance, ctx, out, buf) })
     }
 
     /// Reset the task's internal state.
@@ -544,14 +522,19 @@ impl TaskInstance {
         let Some(reset) = self.reset else {
             return Ok(());
         };
+        let instance = self.instance.as_ptr();
+        // SAFETY: the instance is live.
+        self.call(|buf| unsafe { reset(instance, buf) })
+    }
+
+    /// One call with a fresh error buffer; its status and message.
+    fn call(&mut self, f: impl FnOnce(PsErrorBuf) -> PsStatus) -> Result<(), UpdateError<'_>> {
         self.error_len = 0;
-        let buf = PsErrorBuf {
+        let status = f(PsErrorBuf {
             ptr: self.error.as_mut_ptr(),
             cap: self.error.len(),
             len: &mut self.error_len,
-        };
-        // SAFETY: the instance is live.
-        let status = unsafe { reset(self.instance.as_ptr(), buf) };
+        });
         if status == PS_OK {
             Ok(())
         } else {

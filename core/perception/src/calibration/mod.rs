@@ -28,8 +28,7 @@ fn at(path: &Path, text: &str, byte: Option<usize>) -> Location {
     }
 }
 
-/// Errors of [`SkinCalibration::load`] / [`TofCalibration::load`] and their
-/// `from_str` counterparts.
+/// Errors of [`CalibrationFile::load`] and [`CalibrationFile::from_str`].
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
     /// The file could not be read.
@@ -92,24 +91,72 @@ pub enum CalibrationError {
 /// Relative tolerance on the length of a calibration normal.
 pub const NORMAL_TOLERANCE: f64 = 1e-3;
 
-pub(crate) fn read(path: &Path) -> Result<String, CalibrationError> {
+fn read(path: &Path) -> Result<String, CalibrationError> {
     std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
         path: path.display().to_string(),
         source,
     })
 }
 
-pub(crate) fn parse<T: for<'de> Deserialize<'de>>(
-    text: &str,
-    path: &Path,
-) -> Result<T, CalibrationError> {
+fn parse<T: for<'de> Deserialize<'de>>(text: &str, path: &Path) -> Result<T, CalibrationError> {
     toml::from_str(text).map_err(|e| CalibrationError::Parse {
         at: at(path, text, e.span().map(|s| s.start)),
         message: e.message().trim().to_string(),
     })
 }
 
-pub(crate) fn finite3(v: &[f64; 3]) -> bool {
+/// Resolves a link name of the robot the calibration is for to its index.
+pub type LinkIndex<'a> = dyn Fn(&str) -> Option<usize> + 'a;
+
+/// Positions in the text being validated.
+pub struct Spans<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+impl Spans<'_> {
+    /// Where byte range `span` starts.
+    pub fn at(&self, span: std::ops::Range<usize>) -> Location {
+        Location::at(self.path, self.text, span.start)
+    }
+
+    /// The whole file (a problem without a position).
+    pub fn file(&self) -> Location {
+        Location::file(self.path)
+    }
+}
+
+/// A calibration file format (the skin, the ToF ring): the schema serde
+/// reads (`Raw`), then the checks serde cannot express, every error naming
+/// `file:line:column`. Link names resolve through the caller's
+/// [`LinkIndex`], so any robot model works.
+pub trait CalibrationFile: Sized {
+    /// The file's schema.
+    type Raw: for<'de> Deserialize<'de>;
+
+    /// Validate a parsed file against the robot's links.
+    fn validate(
+        raw: Self::Raw,
+        spans: &Spans<'_>,
+        link_index: &LinkIndex<'_>,
+    ) -> Result<Self, CalibrationError>;
+
+    /// Parse and validate calibration text; `path` is used in messages only.
+    fn from_str(
+        text: &str,
+        path: &Path,
+        link_index: &LinkIndex<'_>,
+    ) -> Result<Self, CalibrationError> {
+        Self::validate(parse(text, path)?, &Spans { path, text }, link_index)
+    }
+
+    /// Read and validate a calibration file.
+    fn load(path: &Path, link_index: &LinkIndex<'_>) -> Result<Self, CalibrationError> {
+        Self::from_str(&read(path)?, path, link_index)
+    }
+}
+
+fn finite3(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 

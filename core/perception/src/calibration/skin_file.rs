@@ -2,17 +2,20 @@
 //! per patch, validated with `file:line:column` errors.
 
 use std::ops::Range;
-use std::path::Path;
 
 use nalgebra::Vector3;
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::{CalibrationError, Location, NORMAL_TOLERANCE, finite3, parse, read};
+use super::{
+    CalibrationError, CalibrationFile, LinkIndex, Location, NORMAL_TOLERANCE, Spans, finite3,
+};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawSkinFile {
+/// The skin file as serde reads it (fields private).
+#[doc(hidden)]
+pub struct RawSkinFile {
     skin: RawSkinHeader,
     #[serde(default)]
     patch: Vec<RawPatch>,
@@ -90,24 +93,15 @@ pub struct SkinCalibration {
     neighbour_ids: Vec<u32>,
 }
 
-impl SkinCalibration {
-    /// Reads and validates a skin calibration file.
-    pub fn load(
-        path: &Path,
-        link_index: &dyn Fn(&str) -> Option<usize>,
-    ) -> Result<Self, CalibrationError> {
-        let text = read(path)?;
-        Self::from_str(&text, path, link_index)
-    }
+impl CalibrationFile for SkinCalibration {
+    type Raw = RawSkinFile;
 
-    /// Parses and validates calibration text; `path` is used in messages only.
-    pub fn from_str(
-        text: &str,
-        path: &Path,
-        link_index: &dyn Fn(&str) -> Option<usize>,
+    fn validate(
+        raw: RawSkinFile,
+        spans: &Spans<'_>,
+        link_index: &LinkIndex<'_>,
     ) -> Result<Self, CalibrationError> {
-        let raw: RawSkinFile = parse(text, path)?;
-        let at = |span: Range<usize>| Location::at(path, text, span.start);
+        let at = |span: Range<usize>| spans.at(span);
         check_header(&raw.skin, &at)?;
         let n: usize = raw.patch.iter().map(|p| p.taxels.len()).sum();
         let mut taxels = TaxelTable::with_capacity(raw.patch.len(), n);
@@ -130,7 +124,9 @@ impl SkinCalibration {
         calib.check_symmetric(&taxels.neighbour_span, &at)?;
         Ok(calib)
     }
+}
 
+impl SkinCalibration {
     /// Every neighbour relation must go both ways.
     fn check_symmetric(
         &self,
@@ -274,7 +270,7 @@ impl TaxelTable {
         pi: usize,
         p: &RawPatch,
         n: usize,
-        link_index: &dyn Fn(&str) -> Option<usize>,
+        link_index: &LinkIndex<'_>,
         at: &dyn Fn(Range<usize>) -> Location,
     ) -> Result<(), CalibrationError> {
         if let Some(prev) = self.patches.iter().find(|q| q.name == *p.name.get_ref()) {

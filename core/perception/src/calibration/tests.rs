@@ -2,6 +2,7 @@
 //! with the right position.
 
 use super::*;
+use crate::CalibrationFile;
 use nalgebra::Vector3;
 use std::path::PathBuf;
 
@@ -169,6 +170,34 @@ fn tof_errors() {
     assert!(
         e.to_string()
             .starts_with("s.toml:7:8: sensor 'a': duplicate"),
+        "{e}"
+    );
+}
+
+#[test]
+fn errors_after_a_non_ascii_comment_point_where_an_editor_shows_them() {
+    // Skin: the bad normal is on the line after a comment full of multi-byte
+    // characters; the column counts characters.
+    let body = "# Ünïcödé — ✓ “taxels”\n[[patch]]\nname = \"p\"\nlink = \"panda_link5\"\ntaxels = [{ id = 0, position = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 2.0] }]\n";
+    let text = format!("{HEADER}{body}");
+    let e = skin(body).unwrap_err();
+    let line = text.lines().position(|l| l.starts_with("taxels")).unwrap() + 1;
+    let col = text
+        .lines()
+        .nth(line - 1)
+        .unwrap()
+        .find("[0.0, 0.0, 2.0]")
+        .unwrap()
+        + 1;
+    assert!(
+        matches!(&e, CalibrationError::Taxel { at, .. } if (at.line, at.column) == (line, col)),
+        "{e}"
+    );
+    // ToF: the same for a sensor's bad field of view.
+    let text = "# Ünïcödé — ✓\n[[tof]]\nname = \"s\"\nlink = \"panda_link3\"\nposition = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\nfov_deg = 200.0\n";
+    let e = TofCalibration::from_str(text, Path::new("t.toml"), &links).unwrap_err();
+    assert!(
+        matches!(&e, CalibrationError::Sensor { at, .. } if (at.line, at.column) == (7, 11)),
         "{e}"
     );
 }

@@ -2,13 +2,12 @@
 //! validated with `file:line:column` errors.
 
 use std::ops::Range;
-use std::path::Path;
 
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::{CalibrationError, Location, finite3, parse, read};
+use super::{CalibrationError, CalibrationFile, LinkIndex, Spans, finite3};
 
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -21,7 +20,9 @@ struct RawTofSettings {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawTofFile {
+/// The ToF file as serde reads it (fields private).
+#[doc(hidden)]
+pub struct RawTofFile {
     #[serde(default)]
     defaults: RawTofSettings,
     #[serde(default)]
@@ -87,29 +88,20 @@ pub fn rotation_from_rpy(rpy: [f64; 3]) -> Rotation3<f64> {
     Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])
 }
 
-impl TofCalibration {
-    /// Reads and validates a ToF calibration file.
-    pub fn load(
-        path: &Path,
-        link_index: &dyn Fn(&str) -> Option<usize>,
-    ) -> Result<Self, CalibrationError> {
-        let text = read(path)?;
-        Self::from_str(&text, path, link_index)
-    }
+impl CalibrationFile for TofCalibration {
+    type Raw = RawTofFile;
 
-    /// Parses and validates calibration text; `path` is used in messages only.
-    pub fn from_str(
-        text: &str,
-        path: &Path,
-        link_index: &dyn Fn(&str) -> Option<usize>,
+    fn validate(
+        raw: RawTofFile,
+        spans: &Spans<'_>,
+        link_index: &LinkIndex<'_>,
     ) -> Result<Self, CalibrationError> {
-        let raw: RawTofFile = parse(text, path)?;
-        let at = |span: Range<usize>| Location::at(path, text, span.start);
+        let at = |span: Range<usize>| spans.at(span);
         let d = &raw.defaults;
 
         if raw.tof.is_empty() {
             return Err(CalibrationError::Invalid {
-                at: Location::file(path),
+                at: spans.file(),
                 message: "no [[tof]] sensor".into(),
             });
         }
@@ -200,7 +192,9 @@ impl TofCalibration {
             zone_offset,
         })
     }
+}
 
+impl TofCalibration {
     /// Sensors in file order (= frame order).
     pub fn sensors(&self) -> &[TofSensor] {
         &self.sensors

@@ -1,3 +1,4 @@
+use priostack_engine::perception::CalibrationFile;
 use std::path::PathBuf;
 
 use super::*;

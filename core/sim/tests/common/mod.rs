@@ -3,6 +3,7 @@
 
 use priostack_engine::config::Stack;
 use priostack_engine::cycle::Runtime;
+use priostack_engine::perception::CalibrationFile;
 use std::path::{Path, PathBuf};
 
 /// A path in the repository.

@@ -1,7 +1,7 @@
 //! An in-process topic (one publisher, one subscriber, bounded queue) with the
 //! same semantics as the real transports, for tests and in-process wiring.
 
-use super::{PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats};
+use super::{Fill, PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats};
 use crate::AlignedBuf;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 
@@ -39,12 +39,7 @@ pub fn topic(name: &str, max_len: usize, depth: usize) -> (LocalPublisher, Local
 }
 
 impl Publisher for LocalPublisher {
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError> {
-        self.check_len(len)?;
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
         let mut v = vec![0; len];
         fill(&mut v);
         match self.tx.try_send(v) {

@@ -165,21 +165,36 @@ impl PortInfo {
     }
 }
 
-/// The sending end of one topic.
-pub trait Publisher: Send {
-    /// Publish a message of `len` bytes written by `fill` into a buffer the
-    /// transport provides (for iceoryx2, the shared-memory sample itself).
-    /// Implementations call [`Publisher::check_len`] before they loan or
-    /// fill anything.
-    fn publish_with(
-        &mut self,
-        len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), SendError>;
+/// What a publisher's caller writes a message with: the buffer is the
+/// transport's (for iceoryx2, the shared-memory sample itself).
+pub type Fill<'a> = &'a mut dyn FnMut(&mut [u8]);
 
-    /// Publish a finished message.
+/// The sending end of one topic. A transport implements
+/// [`Publisher::send_with`] (and [`Publisher::send`] where it can do better
+/// than a fill) and [`Publisher::info`]; callers use [`Publisher::publish_with`]
+/// and [`Publisher::publish`], which check the size first.
+pub trait Publisher: Send {
+    /// Publish a message of `len` bytes written by `fill`; refused with
+    /// [`SendError::TooLarge`] before anything is loaned or filled when it
+    /// does not fit.
+    fn publish_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError> {
+        self.check_len(len)?;
+        self.send_with(len, fill)
+    }
+
+    /// Publish a finished message (size checked likewise).
     fn publish(&mut self, msg: &[u8]) -> Result<(), SendError> {
-        self.publish_with(msg.len(), &mut |buf| buf.copy_from_slice(msg))
+        self.check_len(msg.len())?;
+        self.send(msg)
+    }
+
+    /// The transport's part of [`Publisher::publish_with`]: `len` fits.
+    fn send_with(&mut self, len: usize, fill: Fill<'_>) -> Result<(), SendError>;
+
+    /// The transport's part of [`Publisher::publish`]: `msg` fits. By
+    /// default a fill that copies it.
+    fn send(&mut self, msg: &[u8]) -> Result<(), SendError> {
+        self.send_with(msg.len(), &mut |buf| buf.copy_from_slice(msg))
     }
 
     /// What this publisher was opened as.
