@@ -2,26 +2,10 @@
 
 #![allow(clippy::needless_range_loop)] // joint-indexed checks read clearer with indices
 
-use std::process::{Command, Output};
+use std::process::Output;
 
 mod common;
-use common::{plugin_dirs, repo};
-
-fn priostack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_priostack"))
-        .args(args)
-        .current_dir(repo())
-        .env("PRIOSTACK_PLUGIN_PATH", plugin_dirs())
-        .output()
-        .expect("run priostack")
-}
-
-fn text(o: &Output) -> (String, String) {
-    (
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
+use common::{priostack, repo, text};
 
 #[test]
 fn check_lists_the_tasks_in_priority_order_with_versions() {
@@ -103,8 +87,9 @@ fn check_names_a_missing_plugin_and_where_it_is_declared() {
     );
 }
 
-fn robot_json(q: &str) -> serde_json::Value {
-    let o = priostack(&[
+/// `priostack robot` of the Panda to its flange at `q`.
+fn robot(q: &str) -> Output {
+    priostack(&[
         "robot",
         "configs/robots/panda.urdf",
         "--base",
@@ -113,7 +98,11 @@ fn robot_json(q: &str) -> serde_json::Value {
         "panda_link8",
         "--q",
         q,
-    ]);
+    ])
+}
+
+fn robot_json(q: &str) -> serde_json::Value {
+    let o = robot(q);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     serde_json::from_str(&out).unwrap()
@@ -168,16 +157,7 @@ fn robot_prints_the_franka_flange_and_a_consistent_jacobian() {
 
 #[test]
 fn robot_refuses_a_wrong_joint_count() {
-    let o = priostack(&[
-        "robot",
-        "configs/robots/panda.urdf",
-        "--base",
-        "panda_link0",
-        "--tip",
-        "panda_link8",
-        "--q",
-        "0,0",
-    ]);
+    let o = robot("0,0");
     let (_, err) = text(&o);
     assert!(
         !o.status.success() && err.contains("--q has 2 values") && err.contains("7 joints"),

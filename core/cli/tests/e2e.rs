@@ -10,20 +10,13 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{plugin_dirs, repo};
+use common::{priostack_command as priostack, repo};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("priostack-e2e-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn priostack() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_priostack"));
-    c.current_dir(repo())
-        .env("PRIOSTACK_PLUGIN_PATH", plugin_dirs());
-    c
 }
 
 /// The examples' Python (a venv with eclipse-zenoh and iceoryx2, created

@@ -3,19 +3,10 @@
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 mod common;
-use common::{plugin_dirs, repo};
-
-fn priostack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_priostack"))
-        .args(args)
-        .current_dir(repo())
-        .env("PRIOSTACK_PLUGIN_PATH", plugin_dirs())
-        .output()
-        .expect("run priostack")
-}
+use common::{priostack, repo};
 
 fn out(o: &Output) -> String {
     format!(

@@ -5,8 +5,7 @@
 
 mod common;
 
-use common::{plugin_dir, repo, temp_dir};
-use priostack_engine::config::Stack;
+use common::{READY, stack, temp_dir};
 use priostack_engine::control::{
     ControlLoop, CycleView, Hook, LoopConfig, LoopEnd, LoopError, LoopSummary, Trigger,
 };
@@ -16,20 +15,12 @@ use priostack_engine::io::{InputPort, Publisher, Subscriber};
 use priostack_engine::wire::{self, AlignedBuf, COMMAND_FLAG_STOPPING, Message, MsgType, Stamper};
 use std::sync::{Arc, Mutex};
 
-const READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
 const QDD: [f64; 7] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
 
 fn runtime(name: &str) -> Runtime {
-    let dir = temp_dir(name);
-    let text = format!(
-        r#"plugin_path = [{plugins:?}]
-[robot]
-urdf = {urdf:?}
-base = "panda_link0"
-tip = "panda_tcp"
-rate_hz = 1000.0
-
-[inputs.joints]
+    stack(
+        &temp_dir(name),
+        r#"[inputs.joints]
 transport = "iceoryx2"
 topic = "test/joints"
 kind = "joint_state"
@@ -45,22 +36,9 @@ on_stale = "stop"
 [[task]]
 name = "hold"
 plugin = "faulty"
-params = {{ fault = "none" }}
-
-[output]
-transport = "iceoryx2"
-topic = "test/command"
+params = { fault = "none" }
 "#,
-        plugins = plugin_dir().display().to_string(),
-        urdf = repo()
-            .join("configs/robots/panda.urdf")
-            .display()
-            .to_string(),
-    );
-    let path = dir.join("stack.toml");
-    std::fs::write(&path, text).unwrap();
-    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}")))
-        .unwrap_or_else(|e| panic!("{e}"))
+    )
 }
 
 /// The injected clock: cycle `k` starts at `k` ms and publishes 0.25 ms

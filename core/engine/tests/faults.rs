@@ -6,33 +6,12 @@
 
 mod common;
 
-use common::{build_c_posture, plugin_dir, repo, temp_dir};
+use common::{READY, build_c_posture, repo, stack, stack_text, temp_dir};
 use priostack_engine::compose::{franka_panda_jerk_max, franka_panda_limits};
 use priostack_engine::config::Stack;
 use priostack_engine::cycle::{Fault, InputSample, Runtime, SampleData, SampleFault, Status, Tick};
 use priostack_engine::perception::CalibrationFile;
 use std::path::Path;
-
-const READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
-
-fn stack_text(dir: &Path, body: &str) -> String {
-    format!(
-        "plugin_path = [{:?}, {:?}]\n[robot]\nurdf = {:?}\nbase = \"panda_link0\"\ntip = \"panda_tcp\"\nrate_hz = 1000.0\n\n[output]\ntransport = \"sim\"\ntopic = \"panda/command\"\n\n{body}",
-        plugin_dir().display().to_string(),
-        dir.display().to_string(),
-        repo()
-            .join("configs/robots/panda.urdf")
-            .display()
-            .to_string(),
-    )
-}
-
-fn stack(dir: &Path, body: &str) -> Runtime {
-    let path = dir.join("stack.toml");
-    std::fs::write(&path, stack_text(dir, body)).unwrap();
-    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}")))
-        .unwrap_or_else(|e| panic!("{e}"))
-}
 
 /// Velocity, acceleration and jerk of a command sequence, checked against the
 /// Franka limits (jerk only from `jerk_from` on: the running controller is

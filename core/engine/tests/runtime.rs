@@ -6,31 +6,13 @@
 
 mod common;
 
-use common::{build_c_posture, plugin_dir, repo, temp_dir};
+use common::{READY, build_c_posture, repo, stack, temp_dir};
 use priostack_engine::config::Stack;
 use priostack_engine::cycle::{Fault, InputSample, OutputFault, Runtime, SampleData, Status};
-use std::path::Path;
 
 /// Franka joint acceleration limits (docs/ARCHITECTURE.md, appendix) for checking commands.
 const QDD: [f64; 7] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
 const QD: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
-const READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
-
-fn stack(dir: &Path, body: &str) -> Runtime {
-    let text = format!(
-        "plugin_path = [{:?}, {:?}]\n[robot]\nurdf = {:?}\nbase = \"panda_link0\"\ntip = \"panda_tcp\"\nrate_hz = 1000.0\n\n[output]\ntransport = \"sim\"\ntopic = \"panda/command\"\n\n{body}",
-        plugin_dir().display().to_string(),
-        dir.display().to_string(),
-        repo()
-            .join("configs/robots/panda.urdf")
-            .display()
-            .to_string(),
-    );
-    let path = dir.join("stack.toml");
-    std::fs::write(&path, &text).unwrap();
-    Runtime::new(Stack::load(&path).unwrap_or_else(|e| panic!("{e}")))
-        .unwrap_or_else(|e| panic!("{e}"))
-}
 
 /// Run `cycles` cycles integrating q with the command; check every command is
 /// finite and within velocity and acceleration limits. Returns q.

@@ -216,13 +216,7 @@ fn skin(c: &mut Criterion) {
         let calib = SkinCalibration::from_str(&replicated_skin(copies), Path::new("skin"), &link)
             .expect("skin calibration");
         let raw = skin_frame(&calib, copies);
-        let mut ex = ContactExtractor::new(
-            &calib,
-            SkinParams {
-                threshold: 150.0,
-                min_taxels: 1,
-            },
-        );
+        let mut ex = ContactExtractor::new(&calib, SkinParams::default());
         let mut out = ex.new_output();
         let found = ex
             .process(TactileFrameRef { raw: &raw }, kin.frames(), &mut out)
@@ -253,12 +247,7 @@ fn tof(c: &mut Criterion) {
     let mut kin = Kinematics::new(&model);
     kin.update(&model, &Q);
     let link = |name: &str| model.link_index(name);
-    let params = TofParams {
-        max_distance: 0.3,
-        eps: 0.05,
-        min_points: 3,
-        self_filter_margin: 0.02,
-    };
+    let params = TofParams::default();
     let mut clouds = Vec::new();
     let mut g = c.benchmark_group("tof_obstacles");
     g.measurement_time(Duration::from_secs(2))

@@ -88,6 +88,11 @@ pub mod dbscan;
 pub mod skin;
 pub mod tof;
 
+#[cfg(test)]
+mod no_alloc_tests;
+#[cfg(test)]
+mod test_support;
+
 pub use calibration::{
     CalibrationError, CalibrationFile, LinkIndex, Location, SkinCalibration, SkinPatch, Taxel,
     TofCalibration, TofSensor,

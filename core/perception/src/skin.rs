@@ -22,6 +22,16 @@ pub struct SkinParams {
     pub min_taxels: usize,
 }
 
+impl Default for SkinParams {
+    /// The shipped stacks' values: 150 counts, one taxel.
+    fn default() -> Self {
+        SkinParams {
+            threshold: 150.0,
+            min_taxels: 1,
+        }
+    }
+}
+
 const OFF: u8 = 0;
 const ACTIVE: u8 = 1;
 const DONE: u8 = 2;

@@ -1,22 +1,13 @@
 use super::*;
 use crate::CalibrationFile;
+use crate::test_support::{self, links};
 use nalgebra::{Translation3, UnitQuaternion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::path::{Path, PathBuf};
-
-fn links(name: &str) -> Option<usize> {
-    match name {
-        "panda_link5" => Some(5),
-        "panda_hand" => Some(8),
-        _ => None,
-    }
-}
+use std::path::Path;
 
 fn fixture() -> SkinCalibration {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/calibration/valid-skin.toml");
-    SkinCalibration::load(&p, &links).unwrap()
+    test_support::skin()
 }
 
 /// link5: rotated +90° about z and moved to (1, 2, 3); hand: moved to (0.5, 0, 0.5).
@@ -194,7 +185,7 @@ fn input_errors() {
         &c,
         SkinParams {
             threshold: f64::NAN,
-            min_taxels: 1,
+            ..SkinParams::default()
         },
     );
     assert!(matches!(

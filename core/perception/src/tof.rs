@@ -53,6 +53,18 @@ pub struct TofParams {
     pub self_filter_margin: f64,
 }
 
+impl Default for TofParams {
+    /// The paper's values: d̄ = 0.3 m, DBSCAN 5 cm with 3 points, 2 cm margin.
+    fn default() -> Self {
+        TofParams {
+            max_distance: 0.3,
+            eps: 0.05,
+            min_points: 3,
+            self_filter_margin: 0.02,
+        }
+    }
+}
+
 impl TofParams {
     fn check(&self) -> Result<(), PerceptionError> {
         let bad = |name, value, rule| Err(PerceptionError::InvalidParam { name, value, rule });

@@ -1,20 +1,13 @@
 use super::*;
-use crate::CalibrationFile;
+use crate::test_support;
 use crate::{TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TOF_STATUS_VALID_LARGE_PULSE};
 use nalgebra::{Translation3, UnitQuaternion};
 use parry3d_f64::query::PointQuery;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::path::PathBuf;
-
-fn links(name: &str) -> Option<usize> {
-    (name == "panda_link3").then_some(3)
-}
 
 fn calib() -> TofCalibration {
-    let p =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calibration/valid-tof.toml");
-    TofCalibration::load(&p, &links).unwrap()
+    test_support::tof()
 }
 
 /// link3: rotated +90° about z, at (0, 0, 1). Then s0 (link (0,0,0.1), no

@@ -39,7 +39,8 @@ impl StaticTable {
 }
 
 /// Export a [`Task`] type as this library's plugin. Name and version default to
-/// the crate's; override with `export_task!(T, name = "x", version = "1.2.3")`.
+/// the crate's; override with `export_task!(T, name = "x")` or
+/// `export_task!(T, name = "x", version = "1.2.3")`.
 #[macro_export]
 macro_rules! export_task {
     ($ty:ty) => {
@@ -48,6 +49,9 @@ macro_rules! export_task {
             name = env!("CARGO_PKG_NAME"),
             version = env!("CARGO_PKG_VERSION")
         );
+    };
+    ($ty:ty, name = $name:expr) => {
+        $crate::export_task!($ty, name = $name, version = env!("CARGO_PKG_VERSION"));
     };
     ($ty:ty, name = $name:expr, version = $version:expr) => {
         /// The plugin table read by the priostack host (ABI entry symbol).

@@ -56,9 +56,7 @@ pub mod validate;
 pub use context::{Context, Output};
 pub use export::StaticTable;
 pub use params::{Location, ParamsError, line_col, parse_params};
-/// The activation bells (Simetti & Casalino): the composer's own functions,
-/// so a task fades exactly as the host's joint-limit task does.
-pub use priostack_compose::activation;
+pub mod activation;
 
 /// How a task's output is composed: [`Form::Reference`] or [`Form::Gradient`]
 /// (the ABI's own enum, so plugin, host and composer share one definition).
@@ -71,6 +69,24 @@ pub struct Shape {
     pub max_rows: usize,
     /// Output form.
     pub form: Form,
+}
+
+impl Shape {
+    /// Up to `max_rows` rows with a task-space reference.
+    pub const fn reference(max_rows: usize) -> Shape {
+        Shape {
+            max_rows,
+            form: Form::Reference,
+        }
+    }
+
+    /// Up to `max_rows` rows with a joint-space gradient.
+    pub const fn gradient(max_rows: usize) -> Shape {
+        Shape {
+            max_rows,
+            form: Form::Gradient,
+        }
+    }
 }
 
 /// An error from a task. Constructing one from a `&'static str` does not

@@ -32,3 +32,14 @@ pub fn at_least_one(name: &str, n: usize) -> Result<(), TaskError> {
         Err(TaskError::msg(format!("{name} must be at least 1")))
     }
 }
+
+/// A per-joint list of `len` values for a robot of `dof` joints.
+pub fn per_joint(name: &str, len: usize, dof: usize) -> Result<(), TaskError> {
+    if len == dof {
+        Ok(())
+    } else {
+        Err(TaskError::msg(format!(
+            "{name} has {len} entries, the robot has {dof} joints"
+        )))
+    }
+}

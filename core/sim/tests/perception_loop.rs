@@ -55,13 +55,7 @@ fn pressed_forearm_gives_one_contact_at_the_press() {
         SimConfig::default(),
     )
     .unwrap();
-    let mut ex = ContactExtractor::new(
-        &skin,
-        SkinParams {
-            threshold: 150.0,
-            min_taxels: 1,
-        },
-    );
+    let mut ex = ContactExtractor::new(&skin, SkinParams::default());
     let mut out = ex.new_output();
     let frame = sim.tactile().unwrap();
     let k = ex

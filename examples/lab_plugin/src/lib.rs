@@ -4,7 +4,7 @@
 //! Reference form, one row: `J = e_xᵀ J_p(tip)`, `ẋ = γ (x* − x)`.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, validate};
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, validate};
 
 /// `params` of the task.
 #[derive(Debug, Clone, Deserialize)]
@@ -39,10 +39,7 @@ impl Task for TcpX {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: 1,
-            form: Form::Reference,
-        }
+        Shape::reference(1)
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -61,11 +58,7 @@ impl Task for TcpX {
     }
 }
 
-priostack_sdk::export_task!(
-    TcpX,
-    name = "lab_tcp_x",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(TcpX, name = "lab_tcp_x");
 
 #[cfg(test)]
 mod tests {

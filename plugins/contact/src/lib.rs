@@ -9,17 +9,7 @@
 //! `H_c`, so no lower task can push into a contact.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation, validate};
-
-/// Activation thresholds on a contact's resultant force (skin units).
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
-pub struct Activation {
-    /// Force at which the task starts to act.
-    pub on: f64,
-    /// Force at which it acts fully.
-    pub full: f64,
-}
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, activation, linalg, validate};
 
 /// `params` of a `contact` task.
 #[derive(Debug, Clone, Deserialize)]
@@ -27,8 +17,8 @@ pub struct Activation {
 pub struct Params {
     /// γ_c, joint velocity per (skin unit × metre).
     pub gain: f64,
-    /// Force activation thresholds.
-    pub activation: Activation,
+    /// Activation by a contact's resultant force (skin units): `on`, `full`.
+    pub activation: activation::Rising,
     /// Most contacts handled per cycle (output rows).
     #[serde(default = "default_max_contacts")]
     pub max_contacts: usize,
@@ -49,8 +39,7 @@ impl Task for Contact {
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
         validate::positive("gain", params.gain)?;
-        let a = params.activation;
-        validate::ramp("on", a.on, "full", a.full)?;
+        params.activation.validate()?;
         validate::at_least_one("max_contacts", params.max_contacts)?;
         Ok(Contact {
             jac: vec![0.0; 3 * setup.dof],
@@ -59,10 +48,7 @@ impl Task for Contact {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: self.params.max_contacts,
-            form: Form::Gradient,
-        }
+        Shape::gradient(self.params.max_contacts)
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -76,17 +62,11 @@ impl Task for Contact {
         let mut v_c = 0.0;
         for (j, c) in contacts.iter().take(rows).enumerate() {
             ctx.point_jacobian(c.link as usize, c.point, &mut self.jac)?;
-            let a = activation::inc(
-                self.params.activation.on,
-                self.params.activation.full,
-                c.force,
-            );
+            let a = self.params.activation.at(c.force);
             let scale = self.params.gain * a * c.force;
+            linalg::direction_row(c.normal, &self.jac, out.jacobian_row(j));
             for col in 0..n {
-                let h = c.normal[0] * self.jac[col]
-                    + c.normal[1] * self.jac[n + col]
-                    + c.normal[2] * self.jac[2 * n + col];
-                out.jacobian_row(j)[col] = h;
+                let h = out.jacobian_row(j)[col];
                 out.gradient()[col] += scale * h;
             }
             out.activation()[j] = a;
@@ -97,8 +77,4 @@ impl Task for Contact {
     }
 }
 
-priostack_sdk::export_task!(
-    Contact,
-    name = "contact",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(Contact, name = "contact");

@@ -113,4 +113,4 @@ impl Task for Faulty {
     }
 }
 
-priostack_sdk::export_task!(Faulty, name = "faulty", version = env!("CARGO_PKG_VERSION"));
+priostack_sdk::export_task!(Faulty, name = "faulty");

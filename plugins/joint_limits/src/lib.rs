@@ -10,7 +10,7 @@
 //! The residual is the smallest distance to a limit over all joints.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation, validate};
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, activation, validate};
 
 /// `params` of a `joint_limits` task.
 #[derive(Debug, Clone, Deserialize)]
@@ -84,10 +84,7 @@ impl Task for JointLimits {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: self.q_min.len(),
-            form: Form::Reference,
-        }
+        Shape::reference(self.q_min.len())
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -112,8 +109,4 @@ impl Task for JointLimits {
     }
 }
 
-priostack_sdk::export_task!(
-    JointLimits,
-    name = "joint_limits",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(JointLimits, name = "joint_limits");

@@ -11,17 +11,7 @@
 //! and the row vanishes smoothly once it is there.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation, validate};
-
-/// Distance activation thresholds, metres.
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
-pub struct Activation {
-    /// At or below this signed distance the row acts fully.
-    pub full: f64,
-    /// At or above this signed distance the row is off.
-    pub off: f64,
-}
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, activation, linalg, validate};
 
 /// A control point: a link origin plus an offset in the link frame.
 #[derive(Debug, Clone, Deserialize)]
@@ -54,14 +44,14 @@ pub struct Params {
     pub plane: Plane,
     /// Control points kept on the allowed side.
     pub points: Vec<Point>,
-    /// Activation thresholds on the signed distance.
-    pub activation: Activation,
+    /// Activation by the signed distance, metres (`full` may be negative: inside the plane).
+    pub activation: activation::Falling,
 }
 
 /// The keep-out task.
 pub struct Keepout {
     gain: f64,
-    activation: Activation,
+    activation: activation::Falling,
     p0: [f64; 3],
     normal: [f64; 3],
     points: Vec<(usize, [f64; 3])>,
@@ -120,14 +110,10 @@ impl Task for Keepout {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: self.points.len(),
-            form: Form::Reference,
-        }
+        Shape::reference(self.points.len())
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
-        let n = ctx.dof();
         let frames = ctx.frames();
         let mut closest = f64::INFINITY;
         for (row, &(link, off)) in self.points.iter().enumerate() {
@@ -146,15 +132,9 @@ impl Task for Keepout {
             );
             closest = closest.min(d);
             ctx.point_jacobian(link, x, &mut self.jac)?;
-            let nv = self.normal;
-            for (col, h) in out.jacobian_row(row).iter_mut().enumerate() {
-                *h = nv[0] * self.jac[col]
-                    + nv[1] * self.jac[n + col]
-                    + nv[2] * self.jac[2 * n + col];
-            }
-            let Activation { full, off } = self.activation;
-            out.reference()[row] = self.gain * (off - d).max(0.0);
-            out.activation()[row] = activation::dec(full, off, d);
+            linalg::direction_row(self.normal, &self.jac, out.jacobian_row(row));
+            out.reference()[row] = self.gain * (self.activation.off - d).max(0.0);
+            out.activation()[row] = self.activation.at(d);
         }
         out.set_rows(self.points.len());
         out.set_residual(closest);
@@ -162,8 +142,4 @@ impl Task for Keepout {
     }
 }
 
-priostack_sdk::export_task!(
-    Keepout,
-    name = "keepout",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(Keepout, name = "keepout");

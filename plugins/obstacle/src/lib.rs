@@ -8,17 +8,7 @@
 //! the task fades in as an obstacle comes closer than d̄.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, activation, validate};
-
-/// Distance activation thresholds, metres.
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(crate = "priostack_sdk::serde", deny_unknown_fields)]
-pub struct Activation {
-    /// At or below this distance the task acts fully.
-    pub full: f64,
-    /// At or above this distance the task is off (d̄).
-    pub off: f64,
-}
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, activation, linalg, validate};
 
 /// `params` of an `obstacle` task.
 #[derive(Debug, Clone, Deserialize)]
@@ -26,8 +16,8 @@ pub struct Activation {
 pub struct Params {
     /// γ_d, 1/s.
     pub gain: f64,
-    /// Distance activation thresholds.
-    pub activation: Activation,
+    /// Activation by the obstacle's distance, metres: `full`, `off` (d̄).
+    pub activation: activation::Falling,
     /// Most obstacles handled per cycle (output rows).
     #[serde(default = "default_max_obstacles")]
     pub max_obstacles: usize,
@@ -48,8 +38,7 @@ impl Task for Obstacle {
 
     fn new(params: Params, setup: &Setup) -> Result<Self, TaskError> {
         validate::positive("gain", params.gain)?;
-        let a = params.activation;
-        validate::ramp("full", a.full, "off", a.off)?;
+        params.activation.validate()?;
         validate::at_least_one("max_obstacles", params.max_obstacles)?;
         Ok(Obstacle {
             jac: vec![0.0; 3 * setup.dof],
@@ -58,14 +47,10 @@ impl Task for Obstacle {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: self.params.max_obstacles,
-            form: Form::Reference,
-        }
+        Shape::reference(self.params.max_obstacles)
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
-        let n = ctx.dof();
         let obstacles = ctx.obstacles();
         let mut rows = 0;
         let mut closest = f64::INFINITY;
@@ -81,15 +66,9 @@ impl Task for Obstacle {
             closest = closest.min(d);
             let nd = [o.distance[0] / d, o.distance[1] / d, o.distance[2] / d];
             ctx.point_jacobian(o.sensor_link as usize, o.sensor_position, &mut self.jac)?;
-            let row = out.jacobian_row(rows);
-            for (col, h) in row.iter_mut().enumerate() {
-                *h = nd[0] * self.jac[col]
-                    + nd[1] * self.jac[n + col]
-                    + nd[2] * self.jac[2 * n + col];
-            }
+            linalg::direction_row(nd, &self.jac, out.jacobian_row(rows));
             out.reference()[rows] = -self.params.gain * d;
-            out.activation()[rows] =
-                activation::dec(self.params.activation.full, self.params.activation.off, d);
+            out.activation()[rows] = self.params.activation.at(d);
             rows += 1;
         }
         out.set_rows(rows);
@@ -98,8 +77,4 @@ impl Task for Obstacle {
     }
 }
 
-priostack_sdk::export_task!(
-    Obstacle,
-    name = "obstacle",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(Obstacle, name = "obstacle");

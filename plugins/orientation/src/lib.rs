@@ -12,7 +12,7 @@
 //! `ω × e_y = (−ω_z, 0, ω_x)`.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, validate};
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, validate};
 
 /// `params` of an `orientation` task.
 #[derive(Debug, Clone, Deserialize)]
@@ -128,10 +128,7 @@ impl Task for Orientation {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: 3,
-            form: Form::Reference,
-        }
+        Shape::reference(3)
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -169,8 +166,4 @@ impl Task for Orientation {
     }
 }
 
-priostack_sdk::export_task!(
-    Orientation,
-    name = "orientation",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(Orientation, name = "orientation");

@@ -8,7 +8,7 @@
 //! (default 1), so a lab can leave some joints free.
 
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, validate};
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, validate};
 
 /// `params` of a `posture` task.
 #[derive(Debug, Clone, Deserialize)]
@@ -98,10 +98,7 @@ impl Task for Posture {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: self.target.len(),
-            form: Form::Reference,
-        }
+        Shape::reference(self.target.len())
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -126,8 +123,4 @@ impl Task for Posture {
     }
 }
 
-priostack_sdk::export_task!(
-    Posture,
-    name = "posture",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(Posture, name = "posture");

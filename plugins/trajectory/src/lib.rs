@@ -12,7 +12,7 @@
 
 use priostack_sdk::abi::{PS_FLAG_DONE, PS_FLAG_MILESTONE};
 use priostack_sdk::serde::Deserialize;
-use priostack_sdk::{Context, Form, Output, Setup, Shape, Task, TaskError, toml, validate};
+use priostack_sdk::{Context, Output, Setup, Shape, Task, TaskError, toml, validate};
 use std::f64::consts::PI;
 
 /// Waypoints: inline `[[x, y, z], ...]` or `"file.toml#key"` naming an array
@@ -214,10 +214,7 @@ impl Task for Trajectory {
     }
 
     fn shape(&self) -> Shape {
-        Shape {
-            max_rows: 3,
-            form: Form::Reference,
-        }
+        Shape::reference(3)
     }
 
     fn update(&mut self, ctx: &Context<'_>, out: &mut Output<'_>) -> Result<(), TaskError> {
@@ -289,8 +286,4 @@ impl Task for Trajectory {
     }
 }
 
-priostack_sdk::export_task!(
-    Trajectory,
-    name = "trajectory",
-    version = env!("CARGO_PKG_VERSION")
-);
+priostack_sdk::export_task!(Trajectory, name = "trajectory");

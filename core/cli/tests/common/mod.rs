@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 /// The repository root.
 pub fn repo() -> PathBuf {
@@ -27,4 +28,28 @@ pub fn plugin_dirs_with(extra: &[&Path]) -> String {
 /// This build's plugin folders as a `PRIOSTACK_PLUGIN_PATH`.
 pub fn plugin_dirs() -> String {
     plugin_dirs_with(&[])
+}
+
+/// `priostack` of this build, run in the repository with this build's plugins.
+pub fn priostack_command() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_priostack"));
+    c.current_dir(repo())
+        .env("PRIOSTACK_PLUGIN_PATH", plugin_dirs());
+    c
+}
+
+/// Run `priostack ARGS` to completion.
+pub fn priostack(args: &[&str]) -> Output {
+    priostack_command()
+        .args(args)
+        .output()
+        .expect("run priostack")
+}
+
+/// stdout and stderr of `o`, in that order.
+pub fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }

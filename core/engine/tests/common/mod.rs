@@ -1,6 +1,8 @@
 //! Shared helpers of the engine's integration tests.
 #![allow(dead_code)]
 
+use priostack_engine::config::Stack;
+use priostack_engine::cycle::Runtime;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -71,4 +73,33 @@ pub fn plugin(name: &str) -> PathBuf {
         std::env::consts::DLL_PREFIX,
         std::env::consts::DLL_SUFFIX
     ))
+}
+
+/// The Panda's ready pose (rad).
+pub const READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+
+/// A Panda stack (1 kHz, command on a `sim` output) with `body` (inputs and
+/// tasks) after its header; plugins from this build and from `dir`.
+pub fn stack_text(dir: &Path, body: &str) -> String {
+    format!(
+        "plugin_path = [{:?}, {:?}]\n[robot]\nurdf = {:?}\nbase = \"panda_link0\"\ntip = \"panda_tcp\"\nrate_hz = 1000.0\n\n[output]\ntransport = \"sim\"\ntopic = \"panda/command\"\n\n{body}",
+        plugin_dir().display().to_string(),
+        dir.display().to_string(),
+        repo()
+            .join("configs/robots/panda.urdf")
+            .display()
+            .to_string(),
+    )
+}
+
+/// Load [`stack_text`] (written to `dir/stack.toml`) into a runtime.
+pub fn stack(dir: &Path, body: &str) -> Runtime {
+    load(&dir.join("stack.toml"), &stack_text(dir, body))
+}
+
+/// Write `text` to `path` and load it into a runtime.
+pub fn load(path: &Path, text: &str) -> Runtime {
+    std::fs::write(path, text).unwrap();
+    Runtime::new(Stack::load(path).unwrap_or_else(|e| panic!("{e}")))
+        .unwrap_or_else(|e| panic!("{e}"))
 }

@@ -3,23 +3,8 @@
 
 use super::*;
 use crate::CalibrationFile;
+use crate::test_support::{fixture, links};
 use nalgebra::Vector3;
-use std::path::PathBuf;
-
-fn links(name: &str) -> Option<usize> {
-    match name {
-        "panda_link3" => Some(3),
-        "panda_link5" => Some(5),
-        "panda_hand" => Some(8),
-        _ => None,
-    }
-}
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/calibration")
-        .join(name)
-}
 
 const HEADER: &str = "[skin]\nname = \"t\"\nbaseline = 10000\nmin_raw = 1000\nmax_raw = 35000\n";
 
