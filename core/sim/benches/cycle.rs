@@ -7,7 +7,6 @@
 //!
 //! Run with `cargo bench -p priostack-sim --bench cycle`.
 
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -16,25 +15,10 @@ use priostack_engine::cycle::Runtime;
 use priostack_sim::lockstep::Lockstep;
 use priostack_sim::{Scene, SimConfig};
 
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
-}
-
-fn plugin_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("bench exe");
-    let deps = exe.parent().expect("deps").to_path_buf();
-    let lib = format!(
-        "{}contact{}",
-        std::env::consts::DLL_PREFIX,
-        std::env::consts::DLL_SUFFIX
-    );
-    [deps.clone(), deps.parent().expect("profile").to_path_buf()]
-        .into_iter()
-        .find(|d| d.join(&lib).is_file())
-        .unwrap_or_else(|| panic!("plugin cdylibs not built next to {}", exe.display()))
-}
+// The integration tests' helpers (repository paths, this build's plugins).
+#[path = "../tests/common/mod.rs"]
+mod common;
+use common::{plugin_dir, repo};
 
 fn lockstep(stack: &str) -> Lockstep {
     let mut stack = Stack::load(&repo(stack)).unwrap_or_else(|e| panic!("{e}"));

@@ -534,46 +534,30 @@ pub fn mapping_of(addr: usize) -> Option<Mapping> {
 #[macro_export]
 macro_rules! conformance_suite {
     ($factory:expr, child: $child:expr) => {
-        #[test]
-        fn conformance_latest_sample() {
-            $crate::latest_sample(&$factory);
+        /// The suite's properties, one `#[test]` each.
+        mod conformance {
+            $crate::conformance_suite!(@properties $factory;
+                latest_sample, sequence_preserved, type_mismatch_refused, publisher_restart,
+                late_joiner, oversized_refused, zero_copy, killed_publisher);
         }
+        /// Runs only as the child of `conformance::killed_publisher`.
         #[test]
-        fn conformance_sequence_preserved() {
-            $crate::sequence_preserved(&$factory);
-        }
-        #[test]
-        fn conformance_type_mismatch_refused() {
-            $crate::type_mismatch_refused(&$factory);
-        }
-        #[test]
-        fn conformance_publisher_restart() {
-            $crate::publisher_restart(&$factory);
-        }
-        #[test]
-        fn conformance_late_joiner() {
-            $crate::late_joiner(&$factory);
-        }
-        #[test]
-        fn conformance_oversized_refused() {
-            $crate::oversized_refused(&$factory);
-        }
-        #[test]
-        fn conformance_zero_copy() {
-            $crate::zero_copy(&$factory);
-        }
-        #[test]
-        fn conformance_killed_publisher() {
-            $crate::killed_publisher(&$factory);
-        }
-        /// Runs only as the child of `conformance_killed_publisher`.
-        #[test]
-        #[ignore = "child process of conformance_killed_publisher"]
+        #[ignore = "child process of conformance::killed_publisher"]
         fn conformance_child_publisher() {
             $crate::child::run(|| $child);
         }
     };
     ($factory:expr) => {
         $crate::conformance_suite!($factory, child: $factory);
+    };
+    (@properties $factory:expr; $($property:ident),*) => {
+        #[allow(unused_imports)]
+        use super::*;
+        $(
+            #[test]
+            fn $property() {
+                $crate::$property(&$factory);
+            }
+        )*
     };
 }

@@ -88,17 +88,20 @@ pub enum CalibrationError {
     },
 }
 
+/// What a calibration check returns.
+pub type Result<T> = std::result::Result<T, CalibrationError>;
+
 /// Relative tolerance on the length of a calibration normal.
 pub const NORMAL_TOLERANCE: f64 = 1e-3;
 
-fn read(path: &Path) -> Result<String, CalibrationError> {
+fn read(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
         path: path.display().to_string(),
         source,
     })
 }
 
-fn parse<T: for<'de> Deserialize<'de>>(text: &str, path: &Path) -> Result<T, CalibrationError> {
+fn parse<T: for<'de> Deserialize<'de>>(text: &str, path: &Path) -> Result<T> {
     toml::from_str(text).map_err(|e| CalibrationError::Parse {
         at: at(path, text, e.span().map(|s| s.start)),
         message: e.message().trim().to_string(),
@@ -135,23 +138,15 @@ pub trait CalibrationFile: Sized {
     type Raw: for<'de> Deserialize<'de>;
 
     /// Validate a parsed file against the robot's links.
-    fn validate(
-        raw: Self::Raw,
-        spans: &Spans<'_>,
-        link_index: &LinkIndex<'_>,
-    ) -> Result<Self, CalibrationError>;
+    fn validate(raw: Self::Raw, spans: &Spans<'_>, link_index: &LinkIndex<'_>) -> Result<Self>;
 
     /// Parse and validate calibration text; `path` is used in messages only.
-    fn from_str(
-        text: &str,
-        path: &Path,
-        link_index: &LinkIndex<'_>,
-    ) -> Result<Self, CalibrationError> {
+    fn from_str(text: &str, path: &Path, link_index: &LinkIndex<'_>) -> Result<Self> {
         Self::validate(parse(text, path)?, &Spans { path, text }, link_index)
     }
 
     /// Read and validate a calibration file.
-    fn load(path: &Path, link_index: &LinkIndex<'_>) -> Result<Self, CalibrationError> {
+    fn load(path: &Path, link_index: &LinkIndex<'_>) -> Result<Self> {
         Self::from_str(&read(path)?, path, link_index)
     }
 }

@@ -8,7 +8,8 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::{
-    CalibrationError, CalibrationFile, LinkIndex, Location, NORMAL_TOLERANCE, Spans, finite3,
+    CalibrationError, CalibrationFile, LinkIndex, Location, NORMAL_TOLERANCE, Result, Spans,
+    finite3,
 };
 
 #[derive(Deserialize)]
@@ -96,11 +97,7 @@ pub struct SkinCalibration {
 impl CalibrationFile for SkinCalibration {
     type Raw = RawSkinFile;
 
-    fn validate(
-        raw: RawSkinFile,
-        spans: &Spans<'_>,
-        link_index: &LinkIndex<'_>,
-    ) -> Result<Self, CalibrationError> {
+    fn validate(raw: RawSkinFile, spans: &Spans<'_>, link_index: &LinkIndex<'_>) -> Result<Self> {
         let at = |span: Range<usize>| spans.at(span);
         check_header(&raw.skin, &at)?;
         let n: usize = raw.patch.iter().map(|p| p.taxels.len()).sum();
@@ -132,7 +129,7 @@ impl SkinCalibration {
         &self,
         spans: &[Range<usize>],
         at: &dyn Fn(Range<usize>) -> Location,
-    ) -> Result<(), CalibrationError> {
+    ) -> Result<()> {
         for (a, span) in spans.iter().enumerate() {
             for &b in self.neighbours(a) {
                 if self
@@ -201,10 +198,7 @@ impl SkinCalibration {
 
 /// The `[skin]` header's ranges: `min_raw < max_raw`, the baseline inside,
 /// positive informative lengths.
-fn check_header(
-    h: &RawSkinHeader,
-    at: &dyn Fn(Range<usize>) -> Location,
-) -> Result<(), CalibrationError> {
+fn check_header(h: &RawSkinHeader, at: &dyn Fn(Range<usize>) -> Location) -> Result<()> {
     if h.min_raw.get_ref() >= h.max_raw.get_ref() {
         return Err(CalibrationError::Invalid {
             at: at(h.max_raw.span()),
@@ -272,7 +266,7 @@ impl TaxelTable {
         n: usize,
         link_index: &LinkIndex<'_>,
         at: &dyn Fn(Range<usize>) -> Location,
-    ) -> Result<(), CalibrationError> {
+    ) -> Result<()> {
         if let Some(prev) = self.patches.iter().find(|q| q.name == *p.name.get_ref()) {
             return Err(CalibrationError::Invalid {
                 at: at(p.name.span()),
@@ -304,7 +298,7 @@ impl TaxelTable {
         link: usize,
         n: usize,
         at: &dyn Fn(Range<usize>) -> Location,
-    ) -> Result<(), CalibrationError> {
+    ) -> Result<()> {
         let t_span = t.span();
         let t = t.get_ref();
         let id = *t.id.get_ref();

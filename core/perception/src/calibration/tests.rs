@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 
 const HEADER: &str = "[skin]\nname = \"t\"\nbaseline = 10000\nmin_raw = 1000\nmax_raw = 35000\n";
 
-fn skin(body: &str) -> Result<SkinCalibration, CalibrationError> {
+fn skin(body: &str) -> Result<SkinCalibration> {
     SkinCalibration::from_str(&format!("{HEADER}{body}"), Path::new("mem.toml"), &links)
 }
 

@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::{CalibrationError, CalibrationFile, LinkIndex, Spans, finite3};
+use super::{CalibrationError, CalibrationFile, LinkIndex, Result, Spans, finite3};
 
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -91,11 +91,7 @@ pub fn rotation_from_rpy(rpy: [f64; 3]) -> Rotation3<f64> {
 impl CalibrationFile for TofCalibration {
     type Raw = RawTofFile;
 
-    fn validate(
-        raw: RawTofFile,
-        spans: &Spans<'_>,
-        link_index: &LinkIndex<'_>,
-    ) -> Result<Self, CalibrationError> {
+    fn validate(raw: RawTofFile, spans: &Spans<'_>, link_index: &LinkIndex<'_>) -> Result<Self> {
         let at = |span: Range<usize>| spans.at(span);
         let d = &raw.defaults;
 
