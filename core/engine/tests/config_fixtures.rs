@@ -133,3 +133,23 @@ fn full_fixture_has_every_value() {
         + 1;
     assert_eq!(s.task_line_col(0), (header, 1));
 }
+
+#[test]
+fn isolation_defaults_come_from_plugins_and_tasks_override_them() {
+    use priostack_engine::config::{DEFAULT_MEMORY_MB, Isolation};
+    let s = Stack::load(&fixtures().join("valid-isolation.toml")).expect("valid-isolation loads");
+    let [hold, own] = [&s.tasks[0].isolation, &s.tasks[1].isolation];
+    assert_eq!(hold.isolation, Isolation::Process, "from [plugins]");
+    assert_eq!(hold.memory_mb, 256.0, "from [plugins]");
+    assert_eq!(hold.deadline_ms, 0.8, "the task's own");
+    assert_eq!(hold.restart, 3);
+    assert_eq!(own.isolation, Isolation::None, "the task's own");
+    assert_eq!(own.deadline_ms, 2.0, "one period at 500 Hz");
+    assert_eq!(own.restart, 0);
+    let minimal = Stack::load(&fixtures().join("valid-minimal.toml")).expect("loads");
+    let m = &minimal.tasks[0].isolation;
+    assert_eq!(
+        (m.isolation, m.memory_mb, m.restart),
+        (Isolation::None, DEFAULT_MEMORY_MB, 0)
+    );
+}

@@ -256,7 +256,7 @@ fn consecutive_overruns_stop_the_robot() {
     assert_eq!(stopped_at, Some(9 + u64::from(max)), "stops at the limit");
     assert!(matches!(
         lp.runtime().stop_reason(),
-        Some(Fault::Overruns { consecutive }) if consecutive == max
+        Some(Fault::Overruns { consecutive, .. }) if consecutive == max
     ));
 }
 

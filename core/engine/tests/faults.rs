@@ -165,10 +165,20 @@ fn consecutive_overruns_from_a_stalling_plugin_stop_the_robot() {
     // 1, 2, 3; the third begins the stop, after which the task no longer runs.
     assert_eq!(stop_cycle, Some(53));
     assert_eq!(rt.faults().overruns, 3);
-    assert_eq!(rt.stop_reason(), Some(Fault::Overruns { consecutive: 3 }));
+    // The stop names the task that took the time.
+    let Some(Fault::Overruns {
+        consecutive: 3,
+        slowest: Some((0, ns)),
+    }) = rt.stop_reason()
+    else {
+        panic!("{:?}", rt.stop_reason());
+    };
+    assert!(ns >= stall_ms * 1_000_000, "{ns} ns");
+    let text = rt.describe_fault(&rt.stop_reason().unwrap());
     assert!(
-        rt.describe_fault(&rt.stop_reason().unwrap())
-            .contains("3 consecutive cycle overruns")
+        text.contains("3 consecutive cycle overruns")
+            && text.contains("slowest task of the cycle before: task `slow` (plugin faulty"),
+        "{text}"
     );
     // Every late cycle still computed a fresh command: none repeats the one
     // before while the arm moves (a stale re-send would).
@@ -202,7 +212,14 @@ fn overruns_below_the_limit_are_counted_without_a_stop() {
     }
     assert_eq!(rt.status(), Status::Running, "never 3 in a row");
     assert_eq!(rt.faults().overruns, 5);
-    assert_eq!(rt.last_fault(), Some(Fault::Overruns { consecutive: 1 }));
+    assert!(
+        matches!(
+            rt.last_fault(),
+            Some(Fault::Overruns { consecutive: 1, .. })
+        ),
+        "{:?}",
+        rt.last_fault()
+    );
 }
 
 fn bytes_input(dir: &Path, on_stale: &str) -> Runtime {

@@ -104,3 +104,55 @@ fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
         "0 allocations in {cycles} cycles ({contact_cycles} with contacts, {obstacle_cycles} with obstacles)"
     );
 }
+
+/// The same through the engine's `ControlLoop`, the loop `run`, `bench` and
+/// embedding programs use: the built-in plant behind the port traits, one
+/// cycle per simulated joint state, sample ages and a monitoring hook. Only
+/// the loop's cycle is counted; the plant steps in the trigger's wait.
+#[test]
+fn control_loop_cycle_allocates_nothing_after_warm_up() {
+    use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
+    use priostack_sim::SimPlant;
+    use std::time::Duration;
+
+    let rt = runtime("configs/stacks/proxy_tact.toml");
+    let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
+    let plant = SimPlant::new(&rt, scene, 0, SimConfig::default()).unwrap();
+    let (mon, mut mon_rx) = priostack_engine::monitor::channel(&rt, 200.0, 4);
+    let subs = plant.subscribers(&rt);
+    let cmd = plant.command_publisher();
+    let mut lp = ControlLoop::new(
+        rt,
+        subs,
+        cmd,
+        Box::new(OnState::new(Duration::from_secs(5))),
+    )
+    .unwrap()
+    .with_config(LoopConfig {
+        until_done: false,
+        ..LoopConfig::default()
+    })
+    .with_hook(mon);
+    for _ in 0..1000 {
+        let tick = lp.wait().unwrap();
+        lp.cycle(tick).unwrap();
+        let _ = mon_rx.next_json();
+    }
+    let (mut allocs, mut cycles, mut snapshots) = (0, 0u64, 0);
+    while plant.with_sim(|s| s.time()) < 15.0 {
+        let tick = lp.wait().unwrap();
+        let (end, n) = counted_process(|| lp.cycle(tick));
+        assert_eq!(end.unwrap(), None, "runs on");
+        allocs += n;
+        cycles += 1;
+        snapshots += usize::from(mon_rx.next_json().is_some());
+    }
+    assert_eq!(allocs, 0, "{allocs} allocations in {cycles} loop cycles");
+    assert!(cycles > 13_000 && snapshots as u64 >= cycles / 5 - 1);
+    let ages: Vec<_> = lp.stats().ages.iter().map(|a| a.summary().count).collect();
+    assert!(
+        ages.iter().all(|&c| c >= cycles),
+        "every input's age measured: {ages:?}"
+    );
+    println!("0 allocations in {cycles} ControlLoop cycles, {snapshots} snapshots");
+}

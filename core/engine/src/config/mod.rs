@@ -142,6 +142,52 @@ pub enum OnError {
     DropTask,
 }
 
+/// Address-space limit of an isolated plugin's process by default, MiB.
+pub const DEFAULT_MEMORY_MB: f64 = 1024.0;
+/// The smallest `memory_mb` accepted.
+pub const MIN_MEMORY_MB: f64 = 64.0;
+/// The most `restart`s a task may ask for.
+pub const MAX_RESTARTS: u32 = 100;
+
+/// Where a task's plugin runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Isolation {
+    /// In the controller's process: fastest, but the plugin shares its
+    /// address space (a crash or a stray write is the controller's).
+    #[default]
+    None,
+    /// In a child `priostack-plugin-host` process under resource limits: a
+    /// crash, exit, hang, missed deadline or leak is a fault of the task,
+    /// and the controller keeps running.
+    Process,
+}
+
+impl Isolation {
+    /// The name used in stack files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Isolation::None => "none",
+            Isolation::Process => "process",
+        }
+    }
+}
+
+/// How one task's plugin runs (`[plugins]` defaults, task keys override).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IsolationSection {
+    /// In-process or in a child process.
+    pub isolation: Isolation,
+    /// An isolated task must answer within this many ms of its call, else it
+    /// is a fault (default: one cycle period).
+    pub deadline_ms: f64,
+    /// Address-space limit of an isolated task's process, MiB.
+    pub memory_mb: f64,
+    /// Fresh processes started after an isolated task's faults (with
+    /// `on_error = "drop_task"`; the task ramps back in).
+    pub restart: u32,
+}
+
 /// Null-space projector of the composer (see `core/compose/src/lib.rs`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -253,6 +299,8 @@ pub struct TaskSection {
     pub uses: Vec<String>,
     /// Reaction to a plugin failure.
     pub on_error: OnError,
+    /// Where the plugin runs and its limits there.
+    pub isolation: IsolationSection,
     /// The task's `params` table (empty when absent), opaque to the engine;
     /// contains no NaN or infinity.
     pub params: toml::Table,

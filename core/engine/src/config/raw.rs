@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::{InputKind, OnError, OnStale, Projector, Transport};
+use super::{InputKind, Isolation, OnError, OnStale, Projector, Transport};
 
 #[derive(Deserialize, Debug)]
 #[serde(deny_unknown_fields)]
@@ -30,6 +30,8 @@ pub(super) struct RawStack {
     pub monitor: Option<Spanned<RawMonitor>>,
     #[serde(default)]
     pub zenoh: Option<Spanned<RawZenoh>>,
+    #[serde(default)]
+    pub plugins: Option<Spanned<RawIsolation>>,
 }
 
 #[derive(Deserialize, Debug)]
@@ -77,8 +79,22 @@ pub(super) struct RawTask {
     #[serde(default)]
     pub uses: Vec<Spanned<String>>,
     pub on_error: Option<Spanned<OnError>>,
+    pub isolation: Option<Spanned<Isolation>>,
+    pub deadline_ms: Option<Spanned<f64>>,
+    pub memory_mb: Option<Spanned<f64>>,
+    pub restart: Option<Spanned<u32>>,
     #[serde(default)]
     pub params: Option<Spanned<toml::Table>>,
+}
+
+/// `[plugins]`: how plugins run unless a task says otherwise.
+#[derive(Deserialize, Debug, Default)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawIsolation {
+    pub isolation: Option<Spanned<Isolation>>,
+    pub deadline_ms: Option<Spanned<f64>>,
+    pub memory_mb: Option<Spanned<f64>>,
+    pub restart: Option<Spanned<u32>>,
 }
 
 #[derive(Deserialize, Debug)]

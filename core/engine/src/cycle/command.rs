@@ -33,11 +33,10 @@ impl Runtime {
         }
         let mut refused = None;
         for (ti, slot) in self.tasks.iter_mut().enumerate() {
-            if !slot.report.ran {
+            if !slot.composes {
                 continue;
             }
-            let level = slot.buffers.level(slot.instance.form(), slot.report.rows);
-            match self.composer.add(&level) {
+            match self.composer.add(&slot.level()) {
                 Ok(stats) => slot.report.stats = stats,
                 Err(_) => {
                     // The buffers' check is the composer's own; this only

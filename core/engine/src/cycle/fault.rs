@@ -55,6 +55,9 @@ pub enum Fault {
     Overruns {
         /// Consecutive overruns when the stop began.
         consecutive: u32,
+        /// The task whose `update` took longest in the cycle before, and how
+        /// long (ns): the likely culprit.
+        slowest: Option<(usize, u64)>,
     },
 }
 
@@ -111,6 +114,9 @@ pub struct TaskReport {
     pub ran: bool,
     /// True when the task was dropped (permanently).
     pub dropped: bool,
+    /// Share of its output that reached the composer (1 normally; ramping
+    /// to 0 once dropped).
+    pub weight: f64,
 }
 
 /// Why [`Runtime::swap`] refused a new stack (the old one keeps running).
@@ -239,9 +245,30 @@ impl Names {
             Fault::BadState => "joint state not finite or of the wrong length".into(),
             Fault::BadCommand => "composed command not finite".into(),
             Fault::Requested => "stop requested".into(),
-            Fault::Overruns { consecutive } => {
-                format!("{consecutive} consecutive cycle overruns (limits.max_overruns)")
+            Fault::Overruns {
+                consecutive,
+                slowest,
+            } => {
+                let culprit = slowest.map_or_else(String::new, |(t, ns)| {
+                    format!(
+                        "; the slowest task of the cycle before: {}, {:.2} ms",
+                        task(t),
+                        ns as f64 * 1e-6
+                    )
+                });
+                format!("{consecutive} consecutive cycle overruns (limits.max_overruns){culprit}")
             }
         }
     }
+}
+
+/// Copy `message` into `into`, cut at a character boundary to `into`'s
+/// capacity: keeping a plugin's message never allocates.
+pub(crate) fn keep_message(into: &mut String, message: &str) {
+    let mut end = message.len().min(into.capacity());
+    while !message.is_char_boundary(end) {
+        end -= 1;
+    }
+    into.clear();
+    into.push_str(&message[..end]);
 }

@@ -31,6 +31,7 @@ mod timing;
 mod watchdog;
 
 pub use build::{BuildError, acceleration_limits};
+pub(crate) use fault::keep_message;
 pub use fault::{
     CycleError, Fault, Faults, Names, OutputFault, SampleFault, SwapError, TaskReport,
 };
@@ -48,6 +49,11 @@ use inputs::{InputState, Perception};
 use priostack_abi::{PsContact, PsFrame, PsObstacle};
 use std::time::Instant;
 use tasks::{Lent, TaskSlot};
+
+/// Seconds over which a dropped task's last output fades out of the
+/// composition (its activations and gradient scaled down linearly), so that
+/// dropping it does not jump the command.
+pub const TASK_RAMP_S: f64 = 0.2;
 
 /// Run state of the runtime.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -258,9 +264,22 @@ impl Runtime {
         self.tasks.get(index).map_or(0, |t| t.ns)
     }
 
-    /// A human-readable description of a fault, naming the task or input.
+    /// A human-readable description of a fault, naming the task or input,
+    /// with the plugin's own message when it gave one.
     pub fn describe_fault(&self, fault: &Fault) -> String {
-        Names::of(self).describe(fault)
+        let text = Names::of(self).describe(fault);
+        match self.fault_detail(fault) {
+            "" => text,
+            detail => format!("{text}: {detail}"),
+        }
+    }
+
+    /// What the plugin said about `fault` (its error message), or "".
+    pub fn fault_detail(&self, fault: &Fault) -> &str {
+        match *fault {
+            Fault::TaskError { task, .. } => self.tasks.get(task).map_or("", |t| &t.message),
+            _ => "",
+        }
     }
 
     /// Begin a safe stop (latched).
@@ -278,8 +297,13 @@ impl Runtime {
             return;
         }
         self.faults.overruns += 1;
+        let slowest = (0..self.tasks.len())
+            .map(|t| (t, self.task_ns(t)))
+            .filter(|&(_, ns)| ns > 0)
+            .max_by_key(|&(_, ns)| ns);
         let fault = Fault::Overruns {
             consecutive: tick.consecutive,
+            slowest,
         };
         if tick.consecutive >= self.stack.limits.max_overruns {
             self.begin_stop(fault);

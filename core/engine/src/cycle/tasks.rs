@@ -9,9 +9,12 @@
 //! next task sees, and the write is detected and treated as a fault of that
 //! task.
 
+use super::fault::keep_message;
 use super::inputs::{Perception, input_kind_code, sample_bytes};
 use super::{Fault, Runtime, TaskReport};
+use crate::compose::Level;
 use crate::config::{OnError, OnStale};
+use crate::host::Form;
 use crate::host::TaskInstance;
 use crate::host::call::{CallContext, JacobianService, OutputBuffers};
 use crate::io::InputSample;
@@ -23,7 +26,23 @@ pub(super) struct TaskSlot {
     pub(super) instance: TaskInstance,
     pub(super) uses: Vec<usize>,
     pub(super) on_error: OnError,
-    pub(super) buffers: OutputBuffers,
+    /// Two output buffers: the plugin writes into `1 - live`; a checked
+    /// output becomes `live`, so the last valid output survives a faulty one
+    /// (a dropped task fades out from it).
+    pub(super) buffers: [OutputBuffers; 2],
+    pub(super) live: usize,
+    /// Rows of the output in `buffers[live]`, once there is a valid one.
+    pub(super) held_rows: Option<usize>,
+    /// Share of the task's output that reaches the composer, ramping toward
+    /// `weight_target` (0 for a dropped or disabled task) over
+    /// [`TASK_RAMP_S`](super::TASK_RAMP_S).
+    pub(super) weight: f64,
+    pub(super) weight_target: f64,
+    /// The live output's activations and gradient times `weight`.
+    pub(super) scaled_activation: Vec<f64>,
+    pub(super) scaled_gradient: Vec<f64>,
+    /// Whether the composer takes this task this cycle.
+    pub(super) composes: bool,
     pub(super) contacts: Vec<PsContact>,
     pub(super) obstacles: Vec<PsObstacle>,
     pub(super) ps_inputs: Vec<PsInput>,
@@ -31,6 +50,9 @@ pub(super) struct TaskSlot {
     pub(super) report: TaskReport,
     /// Wall-clock time of the last `update`, ns.
     pub(super) ns: u64,
+    /// The plugin's message of its last failed call (capacity fixed at
+    /// build: copying it never allocates).
+    pub(super) message: String,
 }
 
 impl TaskSlot {
@@ -43,9 +65,17 @@ impl TaskSlot {
         contacts: usize,
         obstacles: usize,
     ) -> TaskSlot {
+        let m = instance.max_rows();
         TaskSlot {
             name,
-            buffers: OutputBuffers::new(instance.max_rows(), dof),
+            buffers: [OutputBuffers::new(m, dof), OutputBuffers::new(m, dof)],
+            live: 0,
+            held_rows: None,
+            weight: 1.0,
+            weight_target: 1.0,
+            scaled_activation: vec![0.0; m],
+            scaled_gradient: vec![0.0; dof],
+            composes: false,
             instance,
             ps_inputs: Vec::with_capacity(uses.len()),
             uses,
@@ -55,9 +85,52 @@ impl TaskSlot {
             dropped: false,
             report: TaskReport::default(),
             ns: 0,
+            message: String::with_capacity(MESSAGE_CAPACITY),
         }
     }
+
+    /// The composer level of the live output, scaled by the weight (the
+    /// output as the plugin wrote it at full weight).
+    pub(super) fn level(&mut self) -> Level<'_> {
+        let rows = self.held_rows.unwrap_or(0);
+        let form = self.instance.form();
+        let out = &self.buffers[self.live];
+        if self.weight >= 1.0 {
+            return out.level(form, rows);
+        }
+        let w = self.weight;
+        for (s, a) in self.scaled_activation.iter_mut().zip(out.activation(rows)) {
+            *s = w * a;
+        }
+        for (s, g) in self.scaled_gradient.iter_mut().zip(out.gradient()) {
+            *s = w * g;
+        }
+        let values = match form {
+            Form::Reference => out.reference(rows),
+            Form::Gradient => &self.scaled_gradient[..],
+        };
+        Level::new(
+            form,
+            rows,
+            out.jacobian(rows),
+            values,
+            &self.scaled_activation[..rows],
+        )
+    }
+
+    /// Move the weight one cycle of `step` toward its target.
+    fn ramp(&mut self, step: f64) {
+        self.weight = if self.weight < self.weight_target {
+            (self.weight + step).min(self.weight_target)
+        } else {
+            (self.weight - step).max(self.weight_target)
+        };
+    }
 }
+
+/// Bytes of a plugin's error message kept for the fault's description (the
+/// host's error buffer holds as many).
+const MESSAGE_CAPACITY: usize = 1024;
 
 /// The copies of the cycle's state lent to one task (sized at build).
 pub(super) struct Lent {
@@ -99,10 +172,15 @@ impl Runtime {
         let jacobian = JacobianService::new(&self.model, &self.kin);
         let qd = self.saturator.last();
         let mut stop = None;
+        let step = self.dt / super::TASK_RAMP_S;
         for (ti, slot) in self.tasks.iter_mut().enumerate() {
             slot.report.ran = false;
             slot.report.rows = 0;
             slot.ns = 0;
+            slot.ramp(step);
+            slot.report.weight = slot.weight;
+            // A dropped task no longer runs; its last valid output fades out.
+            slot.composes = slot.held_rows.is_some() && slot.weight > 0.0;
             if slot.dropped {
                 continue;
             }
@@ -112,6 +190,7 @@ impl Runtime {
                 .iter()
                 .any(|&u| self.inputs[u].stale && self.inputs[u].on_stale == OnStale::DropTask);
             if blocked {
+                slot.composes = false;
                 continue;
             }
             slot.contacts.clear();
@@ -161,12 +240,14 @@ impl Runtime {
             }
             .to_abi();
             let form = slot.instance.form();
-            let mut out = slot.buffers.output();
+            let next = 1 - slot.live;
+            let mut out = slot.buffers[next].output();
             let t0 = Instant::now();
             let result = slot.instance.update(&ctx, &mut out);
             slot.ns = t0.elapsed().as_nanos() as u64;
             let fault = match result {
                 Err(e) => {
+                    keep_message(&mut slot.message, e.message);
                     self.faults.task_errors += 1;
                     Some(Fault::TaskError {
                         task: ti,
@@ -177,7 +258,7 @@ impl Runtime {
                     self.faults.bad_outputs += 1;
                     Some(Fault::InputsWritten { task: ti })
                 }
-                Ok(()) => match slot.buffers.check(&out, form) {
+                Ok(()) => match slot.buffers[next].check(&out, form) {
                     Err(what) => {
                         self.faults.bad_outputs += 1;
                         Some(Fault::TaskOutput { task: ti, what })
@@ -194,18 +275,21 @@ impl Runtime {
                     OnError::DropTask => {
                         slot.dropped = true;
                         slot.report.dropped = true;
+                        slot.weight_target = 0.0;
                     }
                 }
                 continue;
             }
+            slot.live = next;
+            slot.held_rows = Some(out.rows as usize);
+            slot.composes = slot.weight > 0.0;
             let rows = out.rows as usize;
             slot.report.rows = rows;
             slot.report.ran = true;
             slot.report.residual = out.residual;
             slot.report.phase = out.phase;
             slot.report.flags = out.flags;
-            slot.report.activation = slot
-                .buffers
+            slot.report.activation = slot.buffers[slot.live]
                 .activation(rows)
                 .iter()
                 .copied()

@@ -22,6 +22,10 @@ use std::sync::Arc;
 static EMPTY_PARAMS: std::sync::LazyLock<toml::Value> =
     std::sync::LazyLock::new(|| toml::Value::Table(toml::Table::new()));
 
+/// Most rows one task may report in its shape: checked before any buffer
+/// is sized from it (4096 rows of a 7-joint robot are 229 KiB of Jacobian).
+pub const MAX_ROWS: usize = 4096;
+
 /// Bytes reserved for a plugin's error message.
 const ERROR_CAPACITY: usize = 1024;
 
@@ -478,6 +482,18 @@ impl TaskInstance {
                 });
             }
         };
+        if shape.max_rows as usize > MAX_ROWS {
+            // SAFETY: the instance came from this plugin's create.
+            unsafe { plugin.table.destroy.expect("checked")(instance.as_ptr()) };
+            return Err(CreateError::Shape {
+                task: args.task_name.to_owned(),
+                plugin: label,
+                message: format!(
+                    "max_rows = {} exceeds the host's limit of {MAX_ROWS} rows per task",
+                    shape.max_rows
+                ),
+            });
+        }
         let table = plugin.table;
         Ok(TaskInstance {
             instance,

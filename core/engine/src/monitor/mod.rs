@@ -66,6 +66,8 @@ pub struct Snapshot {
     pub status: Status,
     /// What started the current safe stop.
     pub stop_reason: Option<Fault>,
+    /// The plugin's own message about the stop, if it gave one.
+    pub stop_detail: String,
     /// The most recent fault.
     pub last_fault: Option<Fault>,
     /// Fault counters.
@@ -101,6 +103,7 @@ impl Snapshot {
             cycle: 0,
             status: Status::Running,
             stop_reason: None,
+            stop_detail: String::with_capacity(1024),
             last_fault: None,
             faults: Faults::default(),
             timing: CycleTimes::default(),
@@ -123,6 +126,8 @@ impl Snapshot {
         self.cycle = rt.cycles();
         self.status = rt.status();
         self.stop_reason = rt.stop_reason();
+        let detail = self.stop_reason.as_ref().map_or("", |f| rt.fault_detail(f));
+        crate::cycle::keep_message(&mut self.stop_detail, detail);
         self.last_fault = rt.last_fault();
         self.faults = *rt.faults();
         self.timing = timing;
@@ -178,6 +183,7 @@ impl Snapshot {
                     "priority": i + 1,
                     "ran": t.ran,
                     "dropped": t.dropped,
+                    "weight": finite(t.weight),
                     "rows": t.rows,
                     "rank": t.stats.rank,
                     "activation": finite(t.activation),
@@ -248,7 +254,10 @@ impl Snapshot {
             "time": finite(self.time),
             "cycle": self.cycle,
             "status": status,
-            "stop_reason": self.stop_reason.map(|x| names.describe(&x)),
+            "stop_reason": self.stop_reason.map(|x| match self.stop_detail.as_str() {
+                "" => names.describe(&x),
+                detail => format!("{}: {detail}", names.describe(&x)),
+            }),
             "last_fault": self.last_fault.map(|x| names.describe(&x)),
             "cycle_us": {
                 "p50": self.timing.p50_us,

@@ -260,7 +260,8 @@ pub(super) fn load(text: &str, path: &Path) -> Result<Stack> {
         .map(|(name, input)| Ok((name.get_ref().clone(), self::input(&ctx, name, input)?)))
         .collect::<Result<BTreeMap<_, _>>>()?;
     let perception = perception(&ctx, &raw.perception, &inputs)?;
-    let tasks = tasks(&ctx, &raw, &inputs, doc.get_ref())?;
+    let plugins = plugin_defaults(&ctx, &raw, robot.rate_hz)?;
+    let tasks = tasks(&ctx, &raw, &inputs, doc.get_ref(), &plugins)?;
 
     let composer = match &raw.composer {
         None => ComposerSection::default(),

@@ -71,6 +71,7 @@ pub(super) fn regions(root: &DeTable) -> Vec<(Range<usize>, String)> {
             "output",
             "monitor",
             "zenoh",
+            "plugins",
         ];
         if known.contains(&key.as_ref()) {
             let mut r = extent(v);

@@ -215,11 +215,83 @@ pub(super) fn is_library_path(s: &str) -> bool {
         || [".so", ".dylib", ".dll"].iter().any(|ext| s.ends_with(ext))
 }
 
+/// `[plugins]`: the isolation defaults of every task; the deadline defaults
+/// to one cycle period (an isolated task that needs more has already cost
+/// the cycle its period).
+pub(super) fn plugin_defaults(ctx: &Ctx, raw: &RawStack, rate_hz: f64) -> Result<IsolationSection> {
+    let builtin = IsolationSection {
+        isolation: Isolation::None,
+        deadline_ms: 1000.0 / rate_hz,
+        memory_mb: DEFAULT_MEMORY_MB,
+        restart: 0,
+    };
+    match &raw.plugins {
+        None => Ok(builtin),
+        Some(p) => {
+            let p = p.get_ref();
+            isolation(
+                ctx,
+                &builtin,
+                (&p.isolation, &p.deadline_ms, &p.memory_mb, &p.restart),
+                "[plugins]",
+            )
+        }
+    }
+}
+
+type RawIsolationKeys<'a> = (
+    &'a Option<Spanned<Isolation>>,
+    &'a Option<Spanned<f64>>,
+    &'a Option<Spanned<f64>>,
+    &'a Option<Spanned<u32>>,
+);
+
+/// The isolation keys of a task (or `[plugins]`) over `defaults`.
+fn isolation(
+    ctx: &Ctx,
+    defaults: &IsolationSection,
+    (iso, deadline, memory, restart): RawIsolationKeys<'_>,
+    c: &str,
+) -> Result<IsolationSection> {
+    let deadline_ms = opt_positive(ctx, deadline, defaults.deadline_ms, c, "deadline_ms")?;
+    let memory_mb = opt_positive(ctx, memory, defaults.memory_mb, c, "memory_mb")?;
+    if let Some(m) = memory
+        && *m.get_ref() < MIN_MEMORY_MB
+    {
+        return Err(ctx.invalid(
+            m.span(),
+            c,
+            format!("`memory_mb` must be at least {MIN_MEMORY_MB} (a plugin host needs that much to start)"),
+        ));
+    }
+    let restart = match restart {
+        Some(r) if *r.get_ref() > MAX_RESTARTS => {
+            return Err(ctx.invalid(
+                r.span(),
+                c,
+                format!(
+                    "`restart` must be at most {MAX_RESTARTS}, found {}",
+                    r.get_ref()
+                ),
+            ));
+        }
+        Some(r) => *r.get_ref(),
+        None => defaults.restart,
+    };
+    Ok(IsolationSection {
+        isolation: iso.as_ref().map_or(defaults.isolation, |i| *i.get_ref()),
+        deadline_ms,
+        memory_mb,
+        restart,
+    })
+}
+
 pub(super) fn tasks(
     ctx: &Ctx,
     raw: &RawStack,
     inputs: &BTreeMap<String, InputSection>,
     doc: &DeTable,
+    plugins: &IsolationSection,
 ) -> Result<Vec<TaskSection>> {
     let Some(list_span) = &raw.task else {
         return Err(ctx.invalid(
@@ -243,6 +315,10 @@ pub(super) fn tasks(
             plugin,
             uses,
             on_error,
+            isolation: iso,
+            deadline_ms,
+            memory_mb,
+            restart,
             params,
         } = t.get_ref();
         let c = format!("task `{}`", name.get_ref());
@@ -299,12 +375,31 @@ pub(super) fn tasks(
             finite_params(ctx, p, &mut "params".to_owned(), &c)?;
         }
 
+        let on_error = on_error.as_ref().map_or(OnError::Stop, |e| *e.get_ref());
+        let mut isolation = isolation(ctx, plugins, (iso, deadline_ms, memory_mb, restart), &c)?;
+        // A restart needs a process to start again and a stack that goes on
+        // without the task meanwhile; inherited from `[plugins]` it simply
+        // does not apply, written on the task it is a mistake.
+        if isolation.restart > 0
+            && (isolation.isolation != Isolation::Process || on_error != OnError::DropTask)
+        {
+            if let Some(r) = restart {
+                return Err(ctx.invalid(
+                    r.span(),
+                    &c,
+                    "`restart` needs `isolation = \"process\"` and `on_error = \"drop_task\"`",
+                ));
+            }
+            isolation.restart = 0;
+        }
+
         out.push(TaskSection {
             name: name.get_ref().clone(),
             plugin: plugin_ref,
             plugin_span: ctx.span(plugin.span()),
             uses: used,
-            on_error: on_error.as_ref().map_or(OnError::Stop, |e| *e.get_ref()),
+            on_error,
+            isolation,
             params: params
                 .as_ref()
                 .map(|p| p.get_ref().clone())
