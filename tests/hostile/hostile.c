@@ -55,6 +55,7 @@ typedef struct {
     uint32_t dof;
     uint64_t updates;
     uint64_t after;
+    void *leaked; /* the leak's chain: reachable, so no compiler removes it */
 } Hostile;
 
 static PsStatus hostile_create(const PsCreateInfo *info, PsTaskShape *shape, void **instance, PsErrorBuf err) {
@@ -105,6 +106,8 @@ static void misbehave(Hostile *h, const PsContext *ctx, PsTaskOutput *out, PsErr
     char *block = malloc(1 << 20);
     if (block != NULL) {
         for (size_t k = 0; k < (1u << 20); k += 4096) block[k] = 1;
+        *(void **)block = h->leaked;
+        h->leaked = block;
     }
 #elif defined(HOSTILE_WRITE_LENT)
     /* The pointers are const in the ABI; a stranger casts that away. */

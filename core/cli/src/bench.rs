@@ -18,7 +18,7 @@ use anyhow::{Context, Result, bail};
 use priostack_alloc_count as alloc_count;
 use priostack_engine::config::Stack;
 use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
-use priostack_engine::cycle::{Runtime, Stage, Status};
+use priostack_engine::cycle::{Stage, Status};
 use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -61,7 +61,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     let stack = Stack::load(&t.stack)?;
     let rate = stack.robot.rate_hz;
-    let runtime = Runtime::new(stack)?;
+    let runtime = priostack_plugin_host::runtime(stack)?;
     let plant = t.world.plant(&runtime)?;
     let subs = plant.subscribers(&runtime);
     let cmd = plant.command_publisher();

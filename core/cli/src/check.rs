@@ -3,7 +3,6 @@
 
 use anyhow::Result;
 use priostack_engine::config::Stack;
-use priostack_engine::cycle::Runtime;
 use std::path::PathBuf;
 
 /// Arguments of `priostack check`.
@@ -16,7 +15,7 @@ pub struct CheckArgs {
 /// Load the stack and its plugins; print the resolved stack.
 pub fn run(args: &CheckArgs) -> Result<()> {
     let stack = Stack::load(&args.stack)?;
-    let runtime = Runtime::new(stack)?;
+    let runtime = priostack_plugin_host::runtime(stack)?;
     let stack = runtime.stack();
     let model = runtime.model();
     println!("stack {}: ok", stack.path.display());

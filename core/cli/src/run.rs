@@ -24,9 +24,6 @@ use std::time::Duration;
 /// One subscriber per input and the command publisher.
 type Ports = (Vec<Box<dyn Subscriber>>, Box<dyn Publisher>);
 
-/// Largest opaque (`bytes`) input message accepted.
-const BYTES_MAX: usize = 64 * 1024;
-
 /// Arguments of `priostack run`.
 #[derive(clap::Args, Debug)]
 pub struct RunArgs {
@@ -66,7 +63,7 @@ pub struct RunArgs {
 pub fn run(args: &RunArgs) -> Result<()> {
     let path = args.target.stack.display().to_string();
     let stack = Stack::load(&args.target.stack)?;
-    let runtime = Runtime::new(stack)?;
+    let runtime = priostack_plugin_host::runtime(stack)?;
     let mut io = Endpoints::new(
         "priostack-run",
         &args.zenoh,
@@ -164,7 +161,7 @@ fn transport_ports(runtime: &Runtime, io: &mut Endpoints, path: &str) -> Result<
             io.subscriber(
                 section.transport,
                 &section.topic,
-                runtime.input_message_len(i, BYTES_MAX),
+                runtime.input_message_len(i, priostack_engine::cycle::MAX_OPAQUE_BYTES),
             )
             .with_context(|| format!("{path}: input `{name}`"))?,
         );

@@ -3,7 +3,7 @@
 use crate::format::{OwnedSample, f64_from, f64s_from, input_from, status_from};
 use crate::{FORMAT, TOPIC_CYCLE, TOPIC_INPUT_PREFIX, TOPIC_STACK};
 use priostack_engine::config::{ConfigError, Stack};
-use priostack_engine::cycle::{BuildError, CycleError, InputSample, Runtime, Status};
+use priostack_engine::cycle::{BuildError, CycleError, InputSample, Status};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -361,7 +361,7 @@ pub fn replay(path: &Path, stack_override: Option<&Path>) -> Result<ReplayReport
         Some(p) => Stack::load(p)?,
         None => rec.stack()?,
     };
-    let mut rt = Runtime::new(stack)?;
+    let mut rt = priostack_plugin_host::runtime(stack)?;
     let names: Vec<&str> = rt.input_names().collect();
     if names != rec.input_names() {
         return Err(ReplayError::Inputs {

@@ -134,7 +134,7 @@ pub fn run_observed(
 ) -> Result<RunResult, RunError> {
     let stack = Stack::load(&spec.stack)?;
     let stack_name = stem(&spec.stack);
-    let runtime = Runtime::new(stack)?;
+    let runtime = priostack_plugin_host::runtime(stack)?;
     let scene = Scene::load(&spec.scene)?;
     let config = SimConfig {
         seed: spec.seed,

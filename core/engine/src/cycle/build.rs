@@ -1,12 +1,18 @@
 //! Building a [`Runtime`] from a validated [`Stack`]: robot model, calibrations,
 //! plugins, and every buffer the cycle will use, sized once here.
 
-use super::{InputState, Lent, Perception, Runtime, Status, TaskSlot};
+use super::tasks::{Instance, SlotSize};
+use super::{
+    CycleProbe, InputState, Lent, MAX_OPAQUE_BYTES, Perception, Runtime, Status, TaskSlot,
+};
 use crate::compose::{
     Composer, ComposerConfig, JointLimitsConfig, ProjectorMode, Saturator, franka_panda_jerk_max,
     franka_panda_limits,
 };
-use crate::config::{InputKind, Location, PerceptionSection, PluginRef, Projector, Stack};
+use crate::config::{
+    InputKind, Isolation, Location, PerceptionSection, PluginRef, Projector, Stack,
+};
+use crate::host::isolated::{SpawnError, SpawnSpec, Spawner};
 use crate::host::{
     CreateArgs, CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path,
 };
@@ -60,6 +66,17 @@ pub enum BuildError {
         /// Cause.
         source: Box<LoadError>,
     },
+    /// An isolated task's process could not be started, or its plugin
+    /// refused to start in it.
+    #[error("{loc}: task `{task}` (isolation = \"process\"): {source}")]
+    Isolated {
+        /// Where the task is declared.
+        loc: Location,
+        /// Task name.
+        task: String,
+        /// Cause.
+        source: Box<SpawnError>,
+    },
     /// A plugin refused its parameters or failed to start.
     #[error("{loc}: {source}")]
     Create {
@@ -104,7 +121,16 @@ fn jerk_limits(stack: &Stack, model: &RobotModel) -> Option<Vec<f64>> {
     (model.joint_names() == panda.as_slice()).then(franka_panda_jerk_max)
 }
 
-pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
+/// Bytes of input `i`'s payload a task can be lent at most.
+fn payload_capacity(input: &InputState) -> usize {
+    match &input.perception {
+        Perception::Skin { extractor, .. } => 2 * extractor.taxels(),
+        Perception::Tof { extractor, .. } => 2 * extractor.total_zones(),
+        Perception::None => MAX_OPAQUE_BYTES,
+    }
+}
+
+pub(super) fn build(stack: Stack, spawner: Option<&dyn Spawner>) -> Result<Runtime, BuildError> {
     let robot_loc = stack.location(&stack.robot.span);
     let model = RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip)
         .map_err(|source| {
@@ -216,6 +242,8 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
     }
 
     let dirs = search_path(&stack.plugin_path);
+    let stack_text: Arc<str> = Arc::from(stack.text.as_str());
+    let most_uses = stack.tasks.iter().map(|t| t.uses.len()).max().unwrap_or(0);
     let mut loaded: HashMap<std::path::PathBuf, Arc<Plugin>> = HashMap::new();
     let mut tasks = Vec::with_capacity(stack.tasks.len());
     let mut max_rows = n; // the joint-limit level has one row per joint
@@ -230,35 +258,6 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
             PluginRef::Path(p) => p.clone(),
             PluginRef::Name(name) => find_plugin(name, &dirs).map_err(plugin_err)?,
         };
-        let plugin = match loaded.get(&path) {
-            Some(p) => p.clone(),
-            None => {
-                let p = Plugin::load(&path).map_err(plugin_err)?;
-                loaded.insert(path.clone(), p.clone());
-                p
-            }
-        };
-        let params = toml::Value::Table(task.params.clone());
-        let input_names = task.uses.clone();
-        let instance = TaskInstance::create(
-            plugin,
-            &CreateArgs {
-                robot: &model,
-                rate_hz: stack.robot.rate_hz,
-                task_name: &task.name,
-                stack_path: &stack.path,
-                stack_text: &stack.text,
-                task_index: task.index,
-                inputs: &input_names,
-                params: Some(&params),
-            },
-        )
-        .map_err(|source| BuildError::Create {
-            loc: stack.location(&task.span),
-            source: Box::new(source),
-        })?;
-        let m = instance.max_rows();
-        max_rows = max_rows.max(m);
         let uses: Vec<usize> = task.uses.iter().map(|u| input_ids[u]).collect();
         let (contact_cap, obstacle_cap) =
             uses.iter()
@@ -267,14 +266,80 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
                     Perception::Tof { obstacles, .. } => (c, o + obstacles.capacity()),
                     Perception::None => (c, o),
                 });
+        let size = SlotSize {
+            dof: n,
+            contacts: contact_cap,
+            obstacles: obstacle_cap,
+            input_bytes: uses.iter().map(|&u| payload_capacity(&inputs[u])).collect(),
+        };
+        let instance = if task.isolation.isolation == Isolation::Process {
+            // The library is never loaded here: its initialisers are the
+            // stranger's code too.
+            let isolated_err = |source| BuildError::Isolated {
+                loc: stack.location(&task.span),
+                task: task.name.clone(),
+                source: Box::new(source),
+            };
+            let spawner = spawner.ok_or_else(|| {
+                isolated_err(SpawnError::NoHost(
+                    "this program cannot run a plugin in a process of its own (it was built \
+                     without a plugin host; see core/plugin_host)"
+                        .into(),
+                ))
+            })?;
+            let spec = SpawnSpec {
+                stack_path: stack.path.clone(),
+                stack_text: stack_text.clone(),
+                task_index: task.index,
+                task_name: task.name.clone(),
+                plugin: path,
+                isolation: task.isolation,
+                dof: n,
+                links: model.link_names().len(),
+                max_contacts: size.contacts,
+                max_obstacles: size.obstacles,
+                input_bytes: size.input_bytes.clone(),
+            };
+            Instance::Isolated(spawner.spawn(&spec).map_err(isolated_err)?)
+        } else {
+            let plugin = match loaded.get(&path) {
+                Some(p) => p.clone(),
+                None => {
+                    let p = Plugin::load(&path).map_err(plugin_err)?;
+                    loaded.insert(path.clone(), p.clone());
+                    p
+                }
+            };
+            let params = toml::Value::Table(task.params.clone());
+            let input_names = task.uses.clone();
+            Instance::Local(
+                TaskInstance::create(
+                    plugin,
+                    &CreateArgs {
+                        robot: &model,
+                        rate_hz: stack.robot.rate_hz,
+                        task_name: &task.name,
+                        stack_path: &stack.path,
+                        stack_text: &stack.text,
+                        task_index: task.index,
+                        inputs: &input_names,
+                        params: Some(&params),
+                    },
+                )
+                .map_err(|source| BuildError::Create {
+                    loc: stack.location(&task.span),
+                    source: Box::new(source),
+                })?,
+            )
+        };
+        let m = instance.max_rows();
+        max_rows = max_rows.max(m);
         tasks.push(TaskSlot::new(
             task.name.clone(),
             instance,
             uses,
             task.on_error,
-            n,
-            contact_cap,
-            obstacle_cap,
+            size,
         ));
     }
 
@@ -294,6 +359,8 @@ pub(super) fn build(stack: Stack) -> Result<Runtime, BuildError> {
     Ok(Runtime {
         frames: vec![PsFrame::default(); links],
         lent: Lent::new(n, links),
+        originals: Vec::with_capacity(most_uses),
+        probe: Arc::new(CycleProbe::new(n)),
         inputs,
         tasks,
         composer,

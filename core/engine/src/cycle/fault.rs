@@ -4,7 +4,9 @@
 
 use super::Runtime;
 use crate::compose::LevelStats;
+use crate::config::{Isolation, IsolationSection};
 pub use crate::host::call::OutputFault;
+pub use crate::host::isolated::ProcessFault;
 use priostack_abi::PsStatus;
 
 /// What went wrong (no allocation: names are looked up when rendering).
@@ -30,6 +32,14 @@ pub enum Fault {
     InputsWritten {
         /// Task index.
         task: usize,
+    },
+    /// The process of an isolated task (`isolation = "process"`) crashed,
+    /// exited, hung past its deadline, leaked or answered garbage.
+    Process {
+        /// Task index.
+        task: usize,
+        /// What happened.
+        what: ProcessFault,
     },
     /// An input is older than its `max_age_ms`.
     StaleInput {
@@ -112,8 +122,11 @@ pub struct TaskReport {
     pub flags: u32,
     /// True when the task ran this cycle.
     pub ran: bool,
-    /// True when the task was dropped (permanently).
+    /// True when the task is out: dropped after a fault (until a restart,
+    /// if it has any, brings it back).
     pub dropped: bool,
+    /// Fresh processes started for this isolated task after faults.
+    pub restarts: u32,
     /// Share of its output that reached the composer (1 normally; ramping
     /// to 0 once dropped).
     pub weight: f64,
@@ -175,6 +188,8 @@ pub struct Names {
     pub links: Vec<String>,
     /// `max_age_ms` per input (for stale-input messages).
     pub max_age_ms: Vec<f64>,
+    /// Where each task's plugin runs, with its deadline and memory limit.
+    pub isolation: Vec<IsolationSection>,
 }
 
 impl Names {
@@ -195,15 +210,22 @@ impl Names {
                 .input_names()
                 .map(|n| rt.stack().inputs[n].max_age_ms)
                 .collect(),
+            isolation: rt.stack().tasks.iter().map(|t| t.isolation).collect(),
         }
     }
 
     /// A human-readable description of `fault`, naming the task or input.
     pub fn describe(&self, fault: &Fault) -> String {
+        let isolated = |i: usize| {
+            self.isolation
+                .get(i)
+                .is_some_and(|s| s.isolation == Isolation::Process)
+        };
         let task = |i: usize| {
+            let how = if isolated(i) { ", isolated" } else { "" };
             self.tasks.get(i).map_or_else(
                 || format!("task #{i}"),
-                |(t, p, v)| format!("task `{t}` (plugin {p} {v})"),
+                |(t, p, v)| format!("task `{t}` (plugin {p} {v}{how})"),
             )
         };
         let input = |i: usize| {
@@ -227,6 +249,13 @@ impl Names {
                 "{}: wrote into the joint state or link frames it was lent (read-only)",
                 task(t)
             ),
+            Fault::Process { task: t, what } => {
+                let (deadline, memory) = self
+                    .isolation
+                    .get(t)
+                    .map_or((0.0, 0.0), |s| (s.deadline_ms, s.memory_mb));
+                format!("{}: {}", task(t), what.describe(deadline, memory))
+            }
             Fault::StaleInput { input: i, age } => {
                 let max = self.max_age_ms.get(i).copied().unwrap_or(0.0);
                 if age.is_finite() {
@@ -264,7 +293,7 @@ impl Names {
 
 /// Copy `message` into `into`, cut at a character boundary to `into`'s
 /// capacity: keeping a plugin's message never allocates.
-pub(crate) fn keep_message(into: &mut String, message: &str) {
+pub fn keep_message(into: &mut String, message: &str) {
     let mut end = message.len().min(into.capacity());
     while !message.is_char_boundary(end) {
         end -= 1;

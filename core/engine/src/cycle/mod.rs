@@ -25,16 +25,18 @@ mod build;
 mod command;
 mod fault;
 mod inputs;
+mod probe;
 mod stages;
 mod tasks;
 mod timing;
 mod watchdog;
 
 pub use build::{BuildError, acceleration_limits};
-pub(crate) use fault::keep_message;
+pub use fault::keep_message;
 pub use fault::{
-    CycleError, Fault, Faults, Names, OutputFault, SampleFault, SwapError, TaskReport,
+    CycleError, Fault, Faults, Names, OutputFault, ProcessFault, SampleFault, SwapError, TaskReport,
 };
+pub use probe::{CycleProbe, ProbeReading};
 pub use stages::{Stage, StageTimes};
 pub use timing::{CycleStats, Pacer, Tick};
 pub use watchdog::CommandWatchdog;
@@ -44,9 +46,11 @@ pub use crate::io::{InputSample, SampleData};
 use crate::compose::{Composer, LevelStats, Saturator};
 use crate::config::{InputKind, Stack};
 use crate::host::call::copy_frames;
+use crate::host::isolated::Spawner;
 use crate::robot::{Kinematics, RobotModel};
 use inputs::{InputState, Perception};
-use priostack_abi::{PsContact, PsFrame, PsObstacle};
+use priostack_abi::{PsContact, PsFrame, PsInput, PsObstacle};
+use std::sync::Arc;
 use std::time::Instant;
 use tasks::{Lent, TaskSlot};
 
@@ -54,6 +58,10 @@ use tasks::{Lent, TaskSlot};
 /// composition (its activations and gradient scaled down linearly), so that
 /// dropping it does not jump the command.
 pub const TASK_RAMP_S: f64 = 0.2;
+
+/// Largest payload of an opaque (`bytes`, `joint_state`) input a task is
+/// lent, bytes; transports open such inputs for messages of this size.
+pub const MAX_OPAQUE_BYTES: usize = 64 * 1024;
 
 /// Run state of the runtime.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -74,6 +82,11 @@ pub struct Runtime {
     frames: Vec<PsFrame>,
     /// What each task is lent: copies of q, q̇ and the frames.
     lent: Lent,
+    /// The inputs of the task being run as the runtime gave them (before
+    /// they were pointed at the task's copies).
+    originals: Vec<PsInput>,
+    /// Progress of the running cycle, for stall watchdogs.
+    probe: Arc<CycleProbe>,
     inputs: Vec<InputState>,
     tasks: Vec<TaskSlot>,
     composer: Composer,
@@ -97,8 +110,22 @@ pub struct Runtime {
 
 impl Runtime {
     /// Load robot, calibrations and plugins for `stack` and size every buffer.
+    /// A stack with `isolation = "process"` tasks needs
+    /// [`Runtime::with_spawner`].
     pub fn new(stack: Stack) -> Result<Runtime, BuildError> {
-        build::build(stack)
+        build::build(stack, None)
+    }
+
+    /// As [`Runtime::new`], starting the plugins of `isolation = "process"`
+    /// tasks through `spawner` (see `core/plugin_host`).
+    pub fn with_spawner(stack: Stack, spawner: &dyn Spawner) -> Result<Runtime, BuildError> {
+        build::build(stack, Some(spawner))
+    }
+
+    /// The cycle's progress in atomics, for a stall watchdog on another
+    /// thread. The same probe stays with the runtime across [`Runtime::swap`].
+    pub fn probe(&self) -> Arc<CycleProbe> {
+        Arc::clone(&self.probe)
     }
 
     /// The stack this runtime runs.
@@ -127,19 +154,14 @@ impl Runtime {
     }
     /// Plugin name and version of each task.
     pub fn task_plugins(&self) -> impl Iterator<Item = (&str, &str)> {
-        self.tasks
-            .iter()
-            .map(|t| (t.instance.plugin().name(), t.instance.plugin().version()))
+        self.tasks.iter().map(|t| t.instance.plugin())
     }
 
     /// (task name, plugin name, plugin version) in priority order.
     pub fn task_plugins_versions(&self) -> impl Iterator<Item = (&str, &str, &str)> {
         self.tasks.iter().map(|t| {
-            (
-                t.name.as_str(),
-                t.instance.plugin().name(),
-                t.instance.plugin().version(),
-            )
+            let (p, v) = t.instance.plugin();
+            (t.name.as_str(), p, v)
         })
     }
 
@@ -277,7 +299,9 @@ impl Runtime {
     /// What the plugin said about `fault` (its error message), or "".
     pub fn fault_detail(&self, fault: &Fault) -> &str {
         match *fault {
-            Fault::TaskError { task, .. } => self.tasks.get(task).map_or("", |t| &t.message),
+            Fault::TaskError { task, .. } | Fault::Process { task, .. } => {
+                self.tasks.get(task).map_or("", |t| &t.message)
+            }
             _ => "",
         }
     }
@@ -359,6 +383,7 @@ impl Runtime {
         next.faults = self.faults;
         next.faults.swaps += 1;
         next.last_fault = self.last_fault;
+        next.probe = Arc::clone(&self.probe);
         std::mem::swap(self, &mut next);
         Ok(next)
     }
@@ -374,6 +399,8 @@ impl Runtime {
             i.last_refused = None;
         }
         for t in &mut self.tasks {
+            // A task that cannot be reset (an isolated one whose process is
+            // gone) fails again on its next call, with its policy.
             let _ = t.instance.reset();
         }
     }
@@ -396,13 +423,20 @@ impl Runtime {
         q: &[f64],
         samples: &[Option<InputSample<'_>>],
     ) -> Result<&[f64], CycleError> {
-        let started = Instant::now();
         if samples.len() != self.inputs.len() {
             return Err(CycleError::SampleCount {
                 expected: self.inputs.len(),
                 got: samples.len(),
             });
         }
+        self.probe.begin_step();
+        self.step_inner(time, q, samples);
+        self.probe.end_step(&self.command);
+        Ok(&self.command)
+    }
+
+    fn step_inner(&mut self, time: f64, q: &[f64], samples: &[Option<InputSample<'_>>]) {
+        let started = Instant::now();
         self.cycle += 1;
         self.time = time;
         self.stage_ns = StageTimes::default();
@@ -410,7 +444,7 @@ impl Runtime {
         if q.len() != self.model.dof() || !q.iter().all(|v| v.is_finite()) || !time.is_finite() {
             self.begin_stop(Fault::BadState);
             self.decelerate();
-            return Ok(&self.command);
+            return;
         }
         self.kin.update(&self.model, q);
         copy_frames(&self.kin, &mut self.frames);
@@ -435,7 +469,6 @@ impl Runtime {
         self.stage_ns.0[Stage::Composition as usize] = ns_between(t_tasks, limits_start);
         self.stage_ns.0[Stage::Limits as usize] = ns_between(limits_start, end);
         self.last_cycle_ns = ns_between(started, end);
-        Ok(&self.command)
     }
 }
 

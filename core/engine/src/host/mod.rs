@@ -14,6 +14,7 @@ use priostack_abi::{
 };
 
 pub mod call;
+pub mod isolated;
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;

@@ -8,6 +8,7 @@ fn faults_are_described_by_name() {
         inputs: vec![("tof".into(), "tof".into())],
         links: vec![],
         max_age_ms: vec![250.0],
+        isolation: vec![],
     };
     assert_eq!(
         names.describe(&Fault::TaskOutput {
