@@ -96,6 +96,7 @@ def main() -> int:
                     "first_time": received[0]["time"] if received else None,
                     "last_time": received[-1]["time"] if received else None,
                     "last_status": received[-1]["status"] if received else None,
+                    "stop_reasons": sorted({s["stop_reason"] for s in received if s.get("stop_reason")}),
                     "max_contacts": max_contacts,
                     "contact_links": sorted({c["link"] for s in received for c in s["contacts"]}),
                     "task_names": [t["name"] for t in received[-1]["tasks"]] if received else [],

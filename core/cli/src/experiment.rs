@@ -4,7 +4,8 @@
 use crate::plot;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use priostack_sim::experiment::{self, RunResult, RunSpec};
+use priostack_engine::control::StopHandle;
+use priostack_sim::experiment::{self, Ending, RunResult, RunSpec, Supervision};
 use serde_json::json;
 use std::io::Write;
 use std::path::PathBuf;
@@ -93,6 +94,8 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             .expect("valid template"),
     );
     let started = std::time::Instant::now();
+    let stop = StopHandle::default();
+    crate::signals::stop_on_signals(stop.clone())?;
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<RunResult, String>>>> = Mutex::new(
         vec![None; specs.len()]
@@ -106,7 +109,12 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 loop {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(spec) = specs.get(i) else { break };
-                    let r = experiment::run(spec, |_| {}).map_err(|e| format!("{e}"));
+                    let supervision = Supervision {
+                        stop: Some(stop.clone()),
+                        on_stall: Some(Box::new(crate::exit::on_stall)),
+                    };
+                    let r = experiment::run_supervised(spec, |_| {}, |_, _, _, _| {}, supervision)
+                        .map_err(|e| format!("{e}"));
                     bar.inc(1);
                     results.lock().expect("no poisoned lock")[i] = Some(r);
                 }
@@ -221,5 +229,17 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         started.elapsed().as_secs_f64(),
         args.out.display()
     );
-    Ok(())
+    // The worst ending decides the exit: a signal, a safe stop, a timeout,
+    // a dropped task.
+    if let Some(e) = crate::signals::ended() {
+        return Err(e);
+    }
+    let worst = [Ending::SafeStop, Ending::Timeout]
+        .into_iter()
+        .find_map(|end| results.iter().find(|r| r.ending == end))
+        .or_else(|| results.iter().find(|r| !r.dropped.is_empty()));
+    match worst {
+        Some(r) => crate::exit::of_run(r),
+        None => Ok(()),
+    }
 }

@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod check;
+mod exit;
 mod experiment;
 mod monitor_server;
 mod monitor_view;
@@ -22,7 +23,7 @@ mod wiring;
 
 /// priostack: strict-priority task control with tactile and proximity sensing.
 #[derive(Parser, Debug)]
-#[command(name = "priostack", version, about)]
+#[command(name = "priostack", version, about, after_help = exit::HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -58,8 +59,13 @@ fn main() -> std::process::ExitCode {
     match dispatch(&cli.command) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            // `{:#}` prints the whole context chain on one line, without a backtrace.
-            eprintln!("error: {e:#}");
+            if let Some(end) = e.downcast_ref::<exit::Ended>() {
+                // The command printed its report, the reason in it.
+                eprintln!("priostack: {} (exit code {})", end.what, end.code);
+                return std::process::ExitCode::from(end.code);
+            }
+            // The whole chain on one line, each cause once.
+            eprintln!("error: {}", exit::message(&e));
             std::process::ExitCode::FAILURE
         }
     }

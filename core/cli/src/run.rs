@@ -13,7 +13,9 @@ use crate::sim::Target;
 use crate::wiring::{Endpoints, ZenohArgs};
 use anyhow::{Context, Result};
 use priostack_engine::config::Stack;
-use priostack_engine::control::{ControlLoop, LoopConfig, LoopSummary, OnState, RealTime};
+use priostack_engine::control::{
+    Brake, ControlLoop, LoopConfig, LoopEnd, LoopSummary, OnState, RealTime, StallWatchdog,
+};
 use priostack_engine::cycle::Runtime;
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::monitor::{self, MonitorCounters};
@@ -109,6 +111,31 @@ pub fn run(args: &RunArgs) -> Result<()> {
         lp.wait_for_state(Duration::from_secs_f64(args.startup_timeout))?;
     }
     crate::signals::stop_on_signals(lp.stop_handle())?;
+    // The stall watchdog brakes through a publisher of its own (the loop's
+    // is held by the stalled thread); in-process, the plant stalls with the
+    // loop and only the exit is left.
+    let brake = match plant {
+        Some(_) => None,
+        None => {
+            let rt = lp.runtime();
+            let out = &rt.stack().output;
+            Some(Brake {
+                publisher: io
+                    .publisher(
+                        out.transport,
+                        &out.topic,
+                        wire::joint_command_len(rt.model().dof()),
+                    )
+                    .with_context(|| format!("{path}: [output] (stall watchdog)"))?,
+                qdd_max: rt.limits().qdd_max.clone(),
+                dt: rt.dt(),
+            })
+        }
+    };
+    let stall = lp.runtime().stack().limits.stall(rate);
+    let _watchdog =
+        StallWatchdog::start(lp.runtime(), stall, brake, Box::new(crate::exit::on_stall))
+            .context("starting the stall watchdog")?;
     if let Some(p) = args.rt_priority {
         crate::realtime::enter(p)?;
     }
@@ -147,7 +174,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
             );
         }
     }
-    report(args, lp.runtime(), &summary, monitor.as_ref())
+    report(args, lp.runtime(), &summary, monitor.as_ref())?;
+    crate::exit::of_runtime(lp.runtime(), summary.end == LoopEnd::Requested)
 }
 
 /// One subscriber per input on the transport it declares, and the command

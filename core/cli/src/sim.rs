@@ -4,8 +4,9 @@
 use crate::plot;
 use anyhow::Result;
 use priostack_engine::config::{PerceptionSection, Stack};
+use priostack_engine::control::StopHandle;
 use priostack_engine::cycle::Runtime;
-use priostack_sim::experiment::{self, RunSpec};
+use priostack_sim::experiment::{self, RunSpec, Supervision};
 use priostack_sim::{Scene, SimConfig, SimPlant};
 use std::path::{Path, PathBuf};
 
@@ -99,14 +100,21 @@ pub fn run(args: &SimArgs) -> Result<()> {
         record_every: 10,
         joint_damping: t.world.joint_damping,
     };
+    let stop = StopHandle::default();
+    crate::signals::stop_on_signals(stop.clone())?;
+    let supervision = || Supervision {
+        stop: Some(stop.clone()),
+        on_stall: Some(Box::new(crate::exit::on_stall)),
+    };
     let result = match &args.record {
-        None => experiment::run(&spec, |_| {})?,
+        None => experiment::run_supervised(&spec, |_| {}, |_, _, _, _| {}, supervision())?,
         Some(path) => {
             let mut rec = crate::replay::SimRecording::new(path);
-            let result = experiment::run_observed(
+            let result = experiment::run_supervised(
                 &spec,
                 |_| {},
                 |rt, time, q, samples| rec.observe(rt, time, q, samples),
+                supervision(),
             )?;
             let cycles = rec.finish()?;
             println!("recorded:   {cycles} cycles to {}", path.display());
@@ -137,5 +145,5 @@ pub fn run(args: &SimArgs) -> Result<()> {
         "figure:     {}",
         args.out.join(format!("{stem}.png")).display()
     );
-    Ok(())
+    crate::exit::of_run(&result)
 }

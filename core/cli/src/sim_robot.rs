@@ -10,6 +10,7 @@ use crate::sim::World;
 use crate::wiring::{self, ZenohArgs};
 use anyhow::{Context, Result, bail};
 use priostack_engine::config::{InputKind, Stack, Transport};
+use priostack_engine::control::StopHandle;
 use priostack_engine::cycle::{CommandWatchdog, Pacer, acceleration_limits};
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::robot::RobotModel;
@@ -43,8 +44,22 @@ pub struct SimRobotArgs {
     /// Linux, needs CAP_SYS_NICE or an rtprio limit).
     #[arg(long)]
     pub rt_priority: Option<i32>,
+    /// When done, write every command received to this CSV file
+    /// (`publisher,sequence,stamp_ns,flags,qdot0,…`): how a controller
+    /// really drove the arm, for tests and post-mortems.
+    #[arg(long, value_name = "FILE.csv")]
+    pub command_log: Option<PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+/// One received command, for `--command-log`.
+struct Logged {
+    publisher: u32,
+    sequence: u64,
+    stamp_ns: u64,
+    flags: u32,
+    qdot: [f64; 16],
 }
 
 /// `--transport` values.
@@ -148,16 +163,44 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         state_in.topic
     );
     let mut longest = Duration::ZERO;
+    // Sized once (10 minutes of commands at the stack's rate): the loop
+    // never allocates for the log.
+    let mut log: Vec<Logged> = Vec::with_capacity(if args.command_log.is_some() {
+        (stack.robot.rate_hz * 600.0) as usize
+    } else {
+        0
+    });
+    let stop = StopHandle::default();
+    crate::signals::stop_on_signals(stop.clone())?;
+    let mut stopping = false;
     loop {
         pacer.wait();
         let step_started = Instant::now();
-        if cmd_sub.poll()?
+        if stop.requested() && !stopping {
+            // A signal: brake the arm within its limits, take no more commands.
+            stopping = true;
+            watchdog.stop();
+        }
+        if !stopping
+            && cmd_sub.poll()?
             && let Some(bytes) = cmd_sub.current()
         {
             match wire::decode(bytes, MsgType::JointCommand) {
-                Ok((h, Message::JointCommand { qdot: c, .. })) => {
+                Ok((h, Message::JointCommand { qdot: c, flags })) => {
                     if last_cmd != Some((h.publisher, h.sequence)) {
                         last_cmd = Some((h.publisher, h.sequence));
+                        if args.command_log.is_some() && log.len() < log.capacity() {
+                            let mut qdot = [0.0; 16];
+                            let n = c.len().min(16);
+                            qdot[..n].copy_from_slice(&c[..n]);
+                            log.push(Logged {
+                                publisher: h.publisher,
+                                sequence: h.sequence,
+                                stamp_ns: h.stamp_ns,
+                                flags,
+                                qdot,
+                            });
+                        }
                         if watchdog.receive(started.elapsed().as_secs_f64(), c) {
                             last_cmd_at = Some(Instant::now());
                             commands += 1;
@@ -170,7 +213,9 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
                 Err(e) => eprintln!("sim-robot: command refused: {e}"),
             }
         }
-        sim.step(watchdog.output(started.elapsed().as_secs_f64(), dt));
+        let applied = watchdog.output(started.elapsed().as_secs_f64(), dt);
+        let at_rest = applied.iter().all(|v| *v == 0.0);
+        sim.step(applied);
         let now = wire::now_ns();
         let n = st_state.joint_state(buf.spare(), now, sim.q(), sim.qdot())?;
         state_pub.publish(&buf.spare()[..n])?;
@@ -197,6 +242,9 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
             p.publish(&buf.spare()[..n])?;
         }
         longest = longest.max(step_started.elapsed());
+        if stopping && at_rest {
+            break;
+        }
         let elapsed = started.elapsed().as_secs_f64();
         if args.seconds.is_some_and(|s| elapsed >= s) {
             break;
@@ -214,5 +262,33 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         pacer.overruns(),
         longest.as_secs_f64() * 1e3
     );
-    Ok(())
+    if let Some(path) = &args.command_log {
+        write_log(path, &log, dof).with_context(|| format!("writing {}", path.display()))?;
+    }
+    match stopping.then(crate::signals::ended).flatten() {
+        Some(e) => {
+            println!("sim-robot: stopped by a signal, the arm braked to rest");
+            Err(e)
+        }
+        None => Ok(()),
+    }
+}
+
+fn write_log(path: &std::path::Path, log: &[Logged], dof: usize) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let joints: Vec<String> = (0..dof).map(|j| format!("qdot{j}")).collect();
+    writeln!(f, "publisher,sequence,stamp_ns,flags,{}", joints.join(","))?;
+    for l in log {
+        write!(
+            f,
+            "{},{},{},{}",
+            l.publisher, l.sequence, l.stamp_ns, l.flags
+        )?;
+        for v in &l.qdot[..dof.min(16)] {
+            write!(f, ",{v:e}")?;
+        }
+        writeln!(f)?;
+    }
+    f.flush()
 }

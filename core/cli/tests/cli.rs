@@ -179,7 +179,9 @@ fn sim_and_experiment_write_their_outputs() {
         out.to_str().unwrap(),
     ]);
     let (stdout, err) = text(&o);
-    assert!(o.status.success(), "{err}");
+    // 2 s is too short to finish: a timeout (exit code 5), outputs written.
+    assert_eq!(o.status.code(), Some(5), "{err}");
+    assert!(err.contains("timeout after 2 s"), "{err}");
     assert!(
         stdout.contains("t_c:") && stdout.contains("mean ‖e‖:"),
         "{stdout}"
@@ -210,7 +212,7 @@ fn sim_and_experiment_write_their_outputs() {
         json.to_str().unwrap(),
     ]);
     let (stdout, err) = text(&o);
-    assert!(o.status.success(), "{err}");
+    assert_eq!(o.status.code(), Some(5), "1 s runs time out: {err}");
     assert!(
         stdout.contains("| 3 | proxy_tact |") && stdout.contains("| 3 | tact |"),
         "{stdout}"

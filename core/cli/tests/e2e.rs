@@ -10,6 +10,8 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
+#[path = "../../../tests/hostile/mod.rs"]
+mod hostile;
 use common::{priostack_command as priostack, repo};
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -278,6 +280,148 @@ fn reach_over_iceoryx2_with_zenoh_monitoring() {
 #[test]
 fn reach_over_zenoh() {
     reach_and_back("zenoh");
+}
+
+/// A stranger's plugin, isolated, segfaults three seconds into the reach:
+/// the controller names it, stops safely and keeps publishing; what
+/// `sim-robot` receives (its command log) decelerates within the Panda's
+/// acceleration limits to zero, flagged as a safe stop; the Python
+/// monitoring client saw the reason, naming the plugin.
+#[test]
+fn an_isolated_plugin_segfaulting_mid_motion_brakes_the_robot_within_limits() {
+    use priostack_engine::compose::franka_panda_limits;
+    use priostack_engine::wire::COMMAND_FLAG_STOPPING;
+    let py = python();
+    let dir = temp_dir("segv");
+    let prefix = format!("e2e{}segv", std::process::id());
+    let stack = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
+    let lib = hostile::build(&repo(), &dir, "segv");
+    // 200 ms: the same VM-stall margin as the inputs' ages above.
+    let task = hostile::task(
+        &lib,
+        "stop",
+        3000,
+        "isolation = \"process\"\ndeadline_ms = 200\n",
+    );
+    let text_ = std::fs::read_to_string(&stack)
+        .unwrap()
+        .replace("[composer]", &format!("{task}\n[composer]"));
+    std::fs::write(&stack, text_).unwrap();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let summary = dir.join("run.json");
+    let log = dir.join("commands.csv");
+
+    let mut run = priostack();
+    run.args(["run", stack.to_str().unwrap(), "--listen", &endpoint])
+        .args([
+            "--json",
+            summary.to_str().unwrap(),
+            "--startup-timeout",
+            "30",
+        ])
+        .args(rt_args("20"));
+    let run = start(run, "run");
+    let mut robot = priostack();
+    robot
+        .args([
+            "sim-robot",
+            "--stack",
+            stack.to_str().unwrap(),
+            "--start",
+            "1",
+        ])
+        .args([
+            "--transport",
+            "iceoryx2",
+            "--exit-after-idle",
+            "2",
+            "--seconds",
+            "60",
+        ])
+        .args(["--command-log", log.to_str().unwrap()])
+        .args(rt_args("20"));
+    let robot = start(robot, "sim-robot");
+    let client_summary = dir.join("client.json");
+    let mut client = Command::new(&py);
+    client
+        .arg(repo().join("examples/monitor_python/monitor.py"))
+        .args([
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+            "--timeout",
+            "5",
+        ])
+        .args(["--summary", client_summary.to_str().unwrap()]);
+    let client = start(client, "monitor.py");
+
+    let run = run.finish(Duration::from_secs(90));
+    let robot = robot.finish(Duration::from_secs(60));
+    let client = client.finish(Duration::from_secs(60));
+    assert_eq!(run.status.code(), Some(3), "a safe stop\n{}", text(&run));
+    assert!(robot.status.success(), "sim-robot failed\n{}", text(&robot));
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["status"], "Stopped", "{s}");
+    let reason = s["stop_reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.contains("task `stranger` (plugin hostile_segv 0.1.0, isolated)")
+            && reason.contains("SIGSEGV"),
+        "{reason}"
+    );
+
+    // What the robot received: (sequence, flags, qdot).
+    let rows: Vec<(u64, u32, Vec<f64>)> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[1].parse().unwrap(),
+                f[3].parse().unwrap(),
+                f[4..].iter().map(|v| v.parse().unwrap()).collect(),
+            )
+        })
+        .collect();
+    let first_stop = rows
+        .iter()
+        .position(|r| r.1 & COMMAND_FLAG_STOPPING != 0)
+        .expect("stopping commands reached the robot");
+    assert!(
+        rows[..first_stop]
+            .iter()
+            .any(|r| r.2.iter().any(|v| v.abs() > 1e-4)),
+        "the arm was moving before the crash"
+    );
+    let (qdd, dt) = (franka_panda_limits().qdd_max, 1e-3);
+    for w in rows[first_stop.saturating_sub(1)..].windows(2) {
+        let cycles = w[1].0.saturating_sub(w[0].0).max(1) as f64;
+        for (j, limit) in qdd.iter().enumerate() {
+            let dv = (w[1].2[j] - w[0].2[j]).abs();
+            assert!(
+                dv <= limit * dt * cycles * (1.0 + 1e-9) + 1e-12,
+                "joint {j}: {dv} rad/s over {cycles} cycles ({:?} -> {:?})",
+                w[0].2,
+                w[1].2
+            );
+        }
+    }
+    let last = rows.last().unwrap();
+    assert!(
+        last.1 & COMMAND_FLAG_STOPPING != 0 && last.2.iter().all(|v| *v == 0.0),
+        "{last:?}"
+    );
+
+    let c: Value = serde_json::from_str(&std::fs::read_to_string(&client_summary).unwrap())
+        .unwrap_or_else(|e| panic!("client summary: {e}\n{}", text(&client)));
+    assert!(
+        c["stop_reasons"].as_array().is_some_and(|r| r
+            .iter()
+            .any(|r| r.as_str().unwrap_or("").contains("hostile_segv"))),
+        "{c}"
+    );
 }
 
 /// A lab's Python driver publishes tactile frames over iceoryx2 (package

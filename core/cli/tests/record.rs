@@ -37,7 +37,8 @@ fn record(stack: &str, start: &str, seconds: &str, file: &Path) {
         "--record",
         file.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", out(&o));
+    // A short recording ends on its timeout: exit code 5, the run recorded.
+    assert_eq!(o.status.code(), Some(5), "{}", out(&o));
     assert!(out(&o).contains("recorded:"), "{}", out(&o));
 }
 

@@ -233,12 +233,15 @@ impl Host {
                 let serial = req.header.serial;
                 match req.kind {
                     Kind::Shutdown => return 0,
-                    Kind::Reset => {
+                    Kind::Reset | Kind::Ping => {
                         let w = &mut self.worker;
-                        let result = w
-                            .instance
-                            .reset()
-                            .map_err(|e| (e.status, truncate(e.message.as_bytes()).to_owned()));
+                        let result = match req.kind {
+                            Kind::Reset => w
+                                .instance
+                                .reset()
+                                .map_err(|e| (e.status, truncate(e.message.as_bytes()).to_owned())),
+                            _ => Ok(()),
+                        };
                         let (outcome, status, message) = match &result {
                             Ok(()) => (Outcome::Ok, 0, &[][..]),
                             Err((s, m)) => (Outcome::PluginError, *s, m.as_slice()),

@@ -304,7 +304,7 @@ impl Connection {
                     return Err(start(e.to_string()));
                 }
             };
-        Ok(Connection {
+        let mut conn = Connection {
             process,
             serial: 0,
             request,
@@ -319,7 +319,38 @@ impl Connection {
             },
             form,
             shape,
-        })
+        };
+        // The first exchange maps segments on both sides (milliseconds):
+        // done here, not in the first cycle's deadline.
+        match conn.exchange(Kind::Ping, START_TIMEOUT) {
+            Ok(()) => Ok(conn),
+            Err(_) => Err(died(
+                &mut conn.process,
+                "before answering its first request",
+            )),
+        }
+    }
+
+    /// Send a `kind` request without context and wait up to `timeout` for
+    /// its answer.
+    fn exchange(&mut self, kind: Kind, timeout: Duration) -> Result<(), IsolatedFault> {
+        self.send(kind, None)?;
+        let until = Instant::now() + timeout;
+        while Instant::now() < until {
+            match self.poll() {
+                Ok(Some(r)) if r.outcome == Outcome::Ok => return Ok(()),
+                Ok(Some(r)) => {
+                    return Err(IsolatedFault::Plugin {
+                        status: r.header.status,
+                    });
+                }
+                Ok(None) => std::thread::sleep(Duration::from_micros(100)),
+                Err(f) => return Err(f),
+            }
+        }
+        Err(IsolatedFault::Process(ProcessFault::Deadline {
+            waited_us: timeout.as_micros().min(u32::MAX as u128) as u32,
+        }))
     }
 
     /// Send a request of `kind` with this cycle's context (`None` for a
@@ -798,23 +829,7 @@ impl IsolatedTask for IsolatedProcess {
                 self.lost.unwrap_or(ProcessFault::Restart),
             ));
         };
-        conn.send(Kind::Reset, None)?;
-        let until = Instant::now() + RESET_TIMEOUT;
-        while Instant::now() < until {
-            match conn.poll() {
-                Ok(Some(r)) if r.outcome == Outcome::Ok => return Ok(()),
-                Ok(Some(r)) => {
-                    return Err(IsolatedFault::Plugin {
-                        status: r.header.status,
-                    });
-                }
-                Ok(None) => std::thread::sleep(Duration::from_micros(100)),
-                Err(f) => return Err(f),
-            }
-        }
-        Err(IsolatedFault::Process(ProcessFault::Deadline {
-            waited_us: RESET_TIMEOUT.as_micros() as u32,
-        }))
+        conn.exchange(Kind::Reset, RESET_TIMEOUT)
     }
 }
 

@@ -29,11 +29,14 @@ pub enum Kind {
     Reset = 2,
     /// Destroy the instance and exit.
     Shutdown = 3,
+    /// Answer `Ok` without calling the plugin: sent once at start, so that
+    /// both sides have mapped each other's segments before the first cycle.
+    Ping = 4,
 }
 
 impl Kind {
     fn from_code(code: u32) -> Option<Kind> {
-        [Kind::Update, Kind::Reset, Kind::Shutdown]
+        [Kind::Update, Kind::Reset, Kind::Shutdown, Kind::Ping]
             .into_iter()
             .find(|k| *k as u32 == code)
     }

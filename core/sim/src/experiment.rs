@@ -16,8 +16,10 @@
 use crate::lockstep::{Lockstep, LockstepError};
 use crate::{Scene, SceneError, SimConfig};
 use priostack_engine::config::{ConfigError, InputKind, Stack};
+use priostack_engine::control::{OnStall, StallWatchdog, StopHandle};
 use priostack_engine::cycle::{BuildError, InputSample, Runtime, Status};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// One run to make.
 #[derive(Clone, Debug)]
@@ -87,11 +89,43 @@ pub struct RunResult {
     pub t_unsensed: f64,
     /// Why the run failed, if it did.
     pub failure: Option<String>,
+    /// How it ended.
+    pub ending: Ending,
+    /// Tasks dropped after a fault on the way (`on_error = "drop_task"`).
+    pub dropped: Vec<String>,
     /// Cycles run.
     pub cycles: u64,
     /// Recorded time series.
     pub records: Vec<Record>,
 }
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ending {
+    /// The trajectory task finished.
+    Done,
+    /// A fault began a safe stop.
+    SafeStop,
+    /// A stop was requested from outside ([`Supervision::stop`]).
+    Requested,
+    /// `timeout` of simulated time passed.
+    Timeout,
+}
+
+/// What watches a run besides its own end conditions.
+#[derive(Default)]
+pub struct Supervision {
+    /// Ask for a safe stop from outside (a signal handler).
+    pub stop: Option<StopHandle>,
+    /// Called on the stall watchdog's thread if a cycle stalls (a plugin
+    /// that never returns); without it no watchdog runs.
+    pub on_stall: Option<OnStall>,
+}
+
+/// The least wall time a lockstep cycle may take before it is a stall:
+/// lockstep runs in simulated time, so only a hang (not a slow plugin)
+/// should end it, whatever the stack's `stall_ms`.
+pub const LOCKSTEP_STALL_MIN: Duration = Duration::from_secs(2);
 
 /// A run could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -129,8 +163,18 @@ pub fn run(spec: &RunSpec, progress: impl FnMut(f64)) -> Result<RunResult, RunEr
 /// [`Lockstep::control_with`] does (for recording).
 pub fn run_observed(
     spec: &RunSpec,
+    progress: impl FnMut(f64),
+    observe: impl FnMut(&Runtime, f64, &[f64], &[Option<InputSample<'_>>]),
+) -> Result<RunResult, RunError> {
+    run_supervised(spec, progress, observe, Supervision::default())
+}
+
+/// [`run_observed`] under `supervision`.
+pub fn run_supervised(
+    spec: &RunSpec,
     mut progress: impl FnMut(f64),
     mut observe: impl FnMut(&Runtime, f64, &[f64], &[Option<InputSample<'_>>]),
+    supervision: Supervision,
 ) -> Result<RunResult, RunError> {
     let stack = Stack::load(&spec.stack)?;
     let stack_name = stem(&spec.stack);
@@ -143,6 +187,18 @@ pub fn run_observed(
         ..SimConfig::default()
     };
     let mut ls = Lockstep::new(runtime, scene, spec.start, config)?;
+    let _watchdog = match supervision.on_stall {
+        Some(on_stall) => {
+            let rt = &ls.runtime;
+            let deadline = rt
+                .stack()
+                .limits
+                .stall(rt.stack().robot.rate_hz)
+                .max(LOCKSTEP_STALL_MIN);
+            StallWatchdog::start(rt, deadline, None, on_stall).ok()
+        }
+        None => None,
+    };
     let rt = &ls.runtime;
     let traj = task_by_plugin(rt, "trajectory")
         .ok_or_else(|| RunError::NoTrajectory(spec.stack.display().to_string()))?;
@@ -161,8 +217,12 @@ pub fn run_observed(
     let (mut max_dqdot, mut max_pen): (f64, f64) = (0.0, 0.0);
     let mut waypoint_pending = false;
     let mut next_progress = 1.0;
-    let mut outcome: Option<(f64, bool, Option<String>)> = None;
+    let mut outcome: Option<(f64, Ending, Option<String>)> = None;
+    let requested = || supervision.stop.as_ref().is_some_and(StopHandle::requested);
     while outcome.is_none() {
+        if requested() && ls.runtime.status() == Status::Running {
+            ls.runtime.request_stop();
+        }
         let info = ls.control_with(&mut observe)?;
         ls.actuate();
         cycles += 1;
@@ -223,30 +283,49 @@ pub fn run_observed(
             progress(info.time);
             next_progress += 1.0;
         }
-        if info.status != Status::Running {
+        if info.status != Status::Running && requested() {
+            // Asked from outside: let the stop finish (it decelerates within
+            // the limits), then end.
+            if info.status == Status::Stopped {
+                outcome = Some((info.time, Ending::Requested, Some("stop requested".into())));
+            }
+        } else if info.status != Status::Running {
             let reason = rt
                 .stop_reason()
                 .map(|f| rt.describe_fault(&f))
                 .unwrap_or_else(|| "stopped".into());
-            outcome = Some((info.time, false, Some(format!("safe stop: {reason}"))));
+            outcome = Some((
+                info.time,
+                Ending::SafeStop,
+                Some(format!("safe stop: {reason}")),
+            ));
         } else if info.done {
-            outcome = Some((info.time + dt, true, None));
+            outcome = Some((info.time + dt, Ending::Done, None));
         } else if info.time + dt >= spec.timeout {
             outcome = Some((
                 spec.timeout,
-                false,
+                Ending::Timeout,
                 Some(format!("timeout after {:.0} s", spec.timeout)),
             ));
         }
     }
-    let (t, success, failure) = outcome.expect("loop ends with an outcome");
+    let (t, ending, failure) = outcome.expect("loop ends with an outcome");
+    let rt = &ls.runtime;
+    let dropped = rt
+        .task_names()
+        .zip(rt.task_reports())
+        .filter(|(_, r)| r.dropped)
+        .map(|(n, _)| n.to_owned())
+        .collect();
     Ok(RunResult {
         spec: spec.clone(),
         stack_name,
         t,
         t_c,
         mean_e: e_sum / cycles.max(1) as f64,
-        success,
+        success: ending == Ending::Done,
+        ending,
+        dropped,
         waypoints,
         max_dqdot,
         max_penetration: max_pen,

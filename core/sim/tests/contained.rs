@@ -6,6 +6,8 @@
 //! runtime keeps stepping and names the plugin.
 
 mod common;
+#[path = "../../../tests/hostile/mod.rs"]
+mod hostile;
 
 use common::{plugin_dir, repo, temp_dir};
 use priostack_engine::config::Stack;
@@ -13,55 +15,25 @@ use priostack_engine::cycle::{BuildError, Fault, OutputFault, ProcessFault, Runt
 use priostack_sim::lockstep::Lockstep;
 use priostack_sim::{Scene, SimConfig};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-/// Compile the hostile plugin of `fault` (`HOSTILE_<FAULT>`) into `dir`.
 fn hostile(dir: &Path, fault: &str) -> PathBuf {
-    let name = fault.to_lowercase();
-    let out = dir.join(format!("libhostile_{name}.so"));
-    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    let status = Command::new(&cc)
-        .args([
-            "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC",
-        ])
-        .arg("-I")
-        .arg(repo("core/abi/include"))
-        .arg(format!("-DHOSTILE_{}", fault.to_uppercase()))
-        .arg("-o")
-        .arg(&out)
-        .arg(repo("tests/hostile/hostile.c"))
-        .status()
-        .unwrap_or_else(|e| panic!("running {cc}: {e}"));
-    assert!(
-        status.success(),
-        "{cc} failed on hostile.c -DHOSTILE_{fault}"
-    );
-    out
+    hostile::build(&repo(""), dir, fault)
 }
 
-/// The paper's stack (configs/stacks/proxy_tact.toml) written into `dir`
-/// with `plugins` as its `[plugins]` section and `task` as a fourth task.
+/// The paper's stack with `plugins` and a fourth `task`, written into `dir`.
 fn paper_stack(dir: &Path, plugins: &str, task: &str) -> Stack {
-    let configs = repo("configs").canonicalize().unwrap();
-    let text = std::fs::read_to_string(repo("configs/stacks/proxy_tact.toml"))
-        .unwrap()
-        .replace("\"../", &format!("\"{}/", configs.display()))
-        .replace("[composer]", &format!("{task}\n[composer]"));
-    let text = format!(
-        "plugin_path = [{:?}]\n{text}\n[plugins]\n{plugins}\n",
-        plugin_dir().display().to_string()
-    );
     let path = dir.join("stack.toml");
-    std::fs::write(&path, text).unwrap();
+    std::fs::write(
+        &path,
+        hostile::paper_stack(&repo(""), &plugin_dir(), plugins, task),
+    )
+    .unwrap();
     Stack::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A fourth task running the hostile plugin of `fault` after `after` updates.
 fn stranger(dir: &Path, fault: &str, on_error: &str, after: u32) -> String {
-    format!(
-        "[[task]]\nname = \"stranger\"\nplugin = {:?}\non_error = {on_error:?}\nparams = {{ after = {after} }}\n",
-        hostile(dir, fault).display().to_string()
-    )
+    hostile::task(&hostile(dir, fault), on_error, after, "")
 }
 
 /// The isolation every test uses: a deadline with room for a loaded CI
@@ -318,8 +290,7 @@ fn isolated_crash_with_drop_task_fades_the_task_out_and_the_stack_runs_on() {
 #[test]
 fn an_isolated_task_with_restarts_comes_back_and_ends_when_they_run_out() {
     let dir = temp_dir("contained-restart");
-    let task =
-        stranger(&dir, "abort", "drop_task", 200).replace("on_error", "restart = 1\non_error");
+    let task = hostile::task(&hostile(&dir, "abort"), "drop_task", 200, "restart = 1\n");
     let stack = paper_stack(&dir, ISOLATED, &task);
     let rt = priostack_plugin_host::runtime(stack).unwrap();
     let mut ls = lockstep(rt);
@@ -387,8 +358,12 @@ fn the_paper_stack_isolated_commands_exactly_what_it_commands_in_process() {
 fn in_process_writes_into_lent_state_and_input_bytes_are_caught_and_change_nothing() {
     let dir = temp_dir("contained-lent");
     // The hostile plugin uses the skin so that it is lent its bytes too.
-    let task = stranger(&dir, "write_lent", "drop_task", 300)
-        .replace("on_error", "uses = [\"skin\"]\non_error");
+    let task = hostile::task(
+        &hostile(&dir, "write_lent"),
+        "drop_task",
+        300,
+        "uses = [\"skin\"]\n",
+    );
     let stack = paper_stack(&dir, "", &task);
     let r = run(priostack_plugin_host::runtime(stack).unwrap(), 600);
     let rt = &r.ls.runtime;

@@ -343,6 +343,30 @@ pub struct LimitsSection {
     pub velocity_scale: f64,
     /// Consecutive cycle overruns before a safe stop, ≥ 1.
     pub max_overruns: u32,
+    /// A cycle still running after this long is a stall (the stall
+    /// watchdog brakes and ends the process), ms; `None`:
+    /// [`DEFAULT_STALL_PERIODS`] periods, at least [`DEFAULT_STALL_MIN_MS`].
+    pub stall_ms: Option<f64>,
+}
+
+/// Periods a cycle may run before it is a stall, unless `stall_ms` says.
+pub const DEFAULT_STALL_PERIODS: f64 = 10.0;
+
+/// The least default stall deadline, ms. A runnable thread under a
+/// non-real-time scheduler on a busy machine waits its turn for tens of
+/// milliseconds (12 ms seen on a loaded 2-core machine, not a stall); the
+/// robot side's own command watchdog brakes sooner than this anyway.
+pub const DEFAULT_STALL_MIN_MS: f64 = 100.0;
+
+impl LimitsSection {
+    /// The stall deadline at `rate_hz`.
+    pub fn stall(&self, rate_hz: f64) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(
+            self.stall_ms
+                .unwrap_or((DEFAULT_STALL_PERIODS * 1e3 / rate_hz).max(DEFAULT_STALL_MIN_MS))
+                * 1e-3,
+        )
+    }
 }
 
 impl Default for LimitsSection {
@@ -352,6 +376,7 @@ impl Default for LimitsSection {
             joint_limit_gain: DEFAULT_JOINT_LIMIT_GAIN,
             velocity_scale: DEFAULT_VELOCITY_SCALE,
             max_overruns: DEFAULT_MAX_OVERRUNS,
+            stall_ms: None,
         }
     }
 }

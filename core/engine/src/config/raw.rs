@@ -112,6 +112,7 @@ pub(super) struct RawLimits {
     pub joint_limit_gain: Option<Spanned<f64>>,
     pub velocity_scale: Option<Spanned<f64>>,
     pub max_overruns: Option<Spanned<u32>>,
+    pub stall_ms: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize, Debug)]

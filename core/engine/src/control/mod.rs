@@ -17,9 +17,11 @@
 //! must keep it so (monitoring hands snapshots to another thread through a
 //! bounded lock-free queue, recording likewise).
 
+mod stall;
 mod stats;
 mod trigger;
 
+pub use stall::{Brake, OnStall, Stall, StallWatchdog};
 pub use stats::{AgeSummary, LoopStats, SampleAges};
 pub use trigger::{OnState, RealTime, Trigger};
 

@@ -60,6 +60,13 @@ impl CommandWatchdog {
         true
     }
 
+    /// Stop forwarding commands: from now on every output is a braking step
+    /// from the last one, then zero (the robot side's own safe stop, on a
+    /// signal). A later [`CommandWatchdog::receive`] resumes.
+    pub fn stop(&mut self) {
+        self.last_rx = None;
+    }
+
     /// The velocity to apply for the period of `dt` seconds starting at
     /// `time`: the latest command while fresh, else one braking step from the
     /// previous output.

@@ -326,6 +326,11 @@ pub(super) fn load(text: &str, path: &Path) -> Result<Stack> {
                     c,
                     "max_overruns",
                 )?,
+                stall_ms: l
+                    .stall_ms
+                    .as_ref()
+                    .map(|v| positive(&ctx, v, c, "stall_ms"))
+                    .transpose()?,
             }
         }
     };
