@@ -7,7 +7,7 @@
 #   bash scripts/perf.sh                              (about 15 minutes on 2 cores)
 #   PERF_PARTS="transports run" bash scripts/perf.sh  (only those parts; the other
 #       sections are kept from the current docs/PERFORMANCE.md, marked as such)
-# Parts: engine cycle peers bench transports run.
+# Parts: engine cycle peers bench isolation transports run.
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$repo"
@@ -15,7 +15,7 @@ target="${CARGO_TARGET_DIR:-$repo/target}"
 export CARGO_TARGET_DIR="$target"
 out="$target/perf"
 mkdir -p "$out"
-parts="${PERF_PARTS:-engine cycle peers bench transports run}"
+parts="${PERF_PARTS:-engine cycle peers bench isolation transports run}"
 want() { [[ " $parts " == *" $1 "* ]]; }
 report_args=()
 
@@ -33,8 +33,8 @@ if want peers; then
     bash benches/peers/run.sh 2>&1 | tee "$out/peers.log"
     report_args+=(--peers benches/peers/out/peer.json)
 fi
-if want bench || want run; then
-    cargo build -q --release -p priostack-cli \
+if want bench || want isolation || want run; then
+    cargo build -q --release -p priostack-cli -p priostack-plugin-host \
         -p priostack-plugin-contact -p priostack-plugin-trajectory -p priostack-plugin-obstacle
 fi
 export PRIOSTACK_PLUGIN_PATH="$target/release"
@@ -42,6 +42,21 @@ if want bench; then
     "$target/release/priostack" bench \
         configs/stacks/proxy_tact.toml --seconds 30 --json "$out/priostack-bench.json" | tee "$out/priostack-bench.log"
     report_args+=(--bench "$out/priostack-bench.json")
+fi
+if want isolation; then
+    # The paper stack in process and with every plugin in its own host
+    # process, in alternating rounds so that load from other jobs falls on
+    # both alike.
+    rm -f "$out"/iso-*.json
+    for round in 1 2 3; do
+        for variant in none process; do
+            stack=configs/stacks/proxy_tact.toml
+            [[ $variant == process ]] && stack=configs/stacks/proxy_tact_isolated.toml
+            "$target/release/priostack" bench "$stack" --seconds 10 \
+                --json "$out/iso-$variant-$round.json" | tee -a "$out/isolation.log"
+        done
+    done
+    report_args+=(--isolation "$out")
 fi
 if want run; then
     # The simulated robot in the background, the controller for 60 s at the

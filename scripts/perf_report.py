@@ -3,6 +3,7 @@ peer's results and `priostack bench` JSON. Called by scripts/perf.sh."""
 
 import argparse
 import json
+import statistics
 import os
 import platform
 import re
@@ -88,6 +89,7 @@ def main():
     ap.add_argument("--peers")
     ap.add_argument("--bench")
     ap.add_argument("--engine-log")
+    ap.add_argument("--isolation", help="folder with `priostack bench` JSONs iso-{none,process}-ROUND.json")
     ap.add_argument("--run", help="`priostack run --json` of the 60 s run against sim-robot")
     ap.add_argument("--run-load", help="/proc/loadavg read just before the run")
     ap.add_argument("--keep", help="previous PERFORMANCE.md: sections without input in this run are kept from it")
@@ -123,7 +125,14 @@ def main():
         again = any(x.startswith("*Kept from the previous report") for x in prev)
         if not again:
             w(f"*Kept from the previous report ({a.keep_date}): not re-measured in this run.*")
-        o.extend(prev)
+        # Blank lines at the ends would pile up, one more per kept run.
+        body = list(prev)
+        while body and not body[0].strip():
+            body.pop(0)
+        while body and not body[-1].strip():
+            body.pop()
+        o.extend(body)
+        w("")
         kept.append(key)
         for name in target_names:
             if name in old_targets:
@@ -252,6 +261,45 @@ def main():
         targets.append(("whole cycle median ≤ 15 µs", f"{cu['p50']:.2f} µs", cu["p50"] <= 15))
         targets.append(("whole cycle p99.9 ≤ 50 µs", f"{cu['p999']:.2f} µs", cu["p999"] <= 50))
         targets.append(("0 allocations per cycle", str(bench["allocations_per_cycle"]), bench["allocations_per_cycle"] == 0))
+
+    iso = {}
+    if a.isolation:
+        for f in sorted(Path(a.isolation).glob("iso-*-*.json")):
+            variant = f.stem.split("-")[1]
+            iso.setdefault(variant, []).append(json.loads(f.read_text()))
+    heading = "Isolation (`priostack bench`, in process and `isolation = \"process\"`)"
+    if not iso.get("none") or not iso.get("process"):
+        keep(heading, ["isolated paper stack: p99 ≤ 100 µs", "isolated paper stack: 0 allocations per cycle"])
+    else:
+        w(f"## {heading}\n")
+        rounds = min(len(iso["none"]), len(iso["process"]))
+        w(f"`configs/stacks/proxy_tact.toml` against `configs/stacks/proxy_tact_isolated.toml` (all three tasks, "
+          f"each in its own `priostack-plugin-host` process; same commands bit for bit), `priostack bench --seconds 10`, "
+          f"release, {rounds} alternating rounds; each figure is the median over the rounds of that round's percentile. "
+          "Allocations are the controller process's (the hosts' own are theirs).\n")
+        med = lambda xs: statistics.median(xs)
+        stats = {}
+        for variant in ("none", "process"):
+            runs = iso[variant]
+            stats[variant] = {k: med([r["cycle_us"][k] for r in runs]) for k in ("p50", "p99", "p999", "max")}
+            stats[variant]["alloc"] = max(r["allocations_per_cycle"] for r in runs)
+            stats[variant]["tasks"] = med([r["stages_us"].get("tasks", float("nan")) for r in runs])
+        w("| isolation | p50 | p99 | p99.9 | max | tasks stage (median) | allocations / cycle |\n|---|---|---|---|---|---|---|")
+        for variant, label in (("none", "none (in process)"), ("process", "process (3 hosts)")):
+            x = stats[variant]
+            w(f"| {label} | {x['p50']:.2f} µs | {x['p99']:.2f} µs | {x['p999']:.2f} µs | {x['max']:.1f} µs | "
+              f"{x['tasks']:.2f} µs | {x['alloc']} |")
+        n, p = stats["none"], stats["process"]
+        w(f"\nIsolated / in process: p50 {p['p50'] / n['p50']:.1f}×, p99 {p['p99'] / n['p99']:.1f}×, "
+          f"tasks stage {p['tasks'] / n['tasks']:.1f}×; added per cycle at the median: {p['p50'] - n['p50']:.1f} µs "
+          f"for 3 isolated tasks, {(p['p50'] - n['p50']) / 3:.1f} µs each. Each request wakes a host process blocked "
+          "on an iceoryx2 event; the hosts run in parallel with each other and with the in-process tasks only as far "
+          f"as the machine has cores ({os.cpu_count()} here, shared by the controller and three hosts). "
+          "The allocations are iceoryx2 0.10's: every `Publisher::loan_slice` allocates one small shared-state "
+          "block (`ChunkMutSharedState::new`, 104 bytes), one per isolated task's request; the controller's own "
+          "code allocates nothing per cycle.\n")
+        targets.append(("isolated paper stack: p99 ≤ 100 µs", f"{p['p99']:.1f} µs", p["p99"] <= 100))
+        targets.append(("isolated paper stack: 0 allocations per cycle", str(p["alloc"]), p["alloc"] == 0))
 
     iox = {f: median_ns(c, "iceoryx2_input_path", f) for f in
            ("priostack_publish", "priostack_publish_with", "raw_iceoryx2", "raw_iceoryx2_latest")}

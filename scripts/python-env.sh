@@ -1,11 +1,20 @@
 #!/usr/bin/env bash
-# Creates (once) the Python virtual environment of the examples and prints the
-# path of its interpreter. Idempotent and safe to call from parallel tests.
-#   PRIOSTACK_PY_VENV  where to put it (default: <repo>/target/py-venv)
+# Creates (once) a Python virtual environment and prints the path of its
+# interpreter. Idempotent and safe to call from parallel tests.
+#   scripts/python-env.sh              the examples' clients (examples/requirements.txt)
+#   scripts/python-env.sh REQUIREMENTS another set, in a venv of its own named after
+#                                      the requirements' folder (tests/urdf/requirements.txt:
+#                                      pinocchio for the URDF cross-check)
+#   PRIOSTACK_PY_VENV  where to put the examples' venv (default: <repo>/target/py-venv);
+#                      other sets go next to it, suffixed with their folder's name
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 venv="${PRIOSTACK_PY_VENV:-$repo/target/py-venv}"
 req="$repo/examples/requirements.txt"
+if [[ $# -ge 1 ]]; then
+    req="$(cd "$(dirname "$1")" && pwd)/$(basename "$1")"
+    venv="$venv-$(basename "$(dirname "$req")")"
+fi
 mkdir -p "$(dirname "$venv")"
 exec 9>"$venv.lock"
 flock 9

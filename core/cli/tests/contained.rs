@@ -111,11 +111,19 @@ fn an_in_process_hang_is_ended_by_the_stall_watchdog_in_sim_and_run() {
     let (out, err) = text(&o);
     assert_eq!(code(&o), 70, "{out}{err}");
     assert!(err.contains(said), "{err}");
-    // Real time, in process: the loop's deadline is ten periods.
+    // Real time, in process: the default stall deadline (100 ms at 1 kHz).
+    // Overruns of a loaded machine must not end the run before the hang.
+    let tolerant = dir.join("hang-tolerant.toml");
+    let base = std::fs::read_to_string(&stack).unwrap();
+    std::fs::write(
+        &tolerant,
+        format!("{base}\n[limits]\nmax_overruns = 1000000\n"),
+    )
+    .unwrap();
     let o = priostack(&[
         "run",
         "--in-process",
-        stack.to_str().unwrap(),
+        tolerant.to_str().unwrap(),
         "--seconds",
         "5",
     ]);

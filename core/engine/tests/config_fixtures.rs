@@ -144,7 +144,7 @@ fn isolation_defaults_come_from_plugins_and_tasks_override_them() {
     assert_eq!(hold.deadline_ms, 0.8, "the task's own");
     assert_eq!(hold.restart, 3);
     assert_eq!(own.isolation, Isolation::None, "the task's own");
-    assert_eq!(own.deadline_ms, 2.0, "one period at 500 Hz");
+    assert_eq!(own.deadline_ms, 20.0, "ten periods at 500 Hz");
     assert_eq!(own.restart, 0);
     let minimal = Stack::load(&fixtures().join("valid-minimal.toml")).expect("loads");
     let m = &minimal.tasks[0].isolation;

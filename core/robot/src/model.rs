@@ -262,90 +262,108 @@ fn pose_is_finite(pose: &urdf_rs::Pose) -> bool {
 /// files this loader never reads).
 pub const URDF_MAX_BYTES: usize = 16 << 20;
 /// Most attributes one URDF element may carry (URDF's widest, `<inertia>`,
-/// has 6).
+/// has 6; ROS extension elements a few more).
 const URDF_MAX_ATTRIBUTES: usize = 64;
 /// Most namespace declarations a URDF may carry.
 const URDF_MAX_NAMESPACES: usize = 16;
+/// Deepest element nesting accepted (a URDF is 4 deep; `<gazebo>` and
+/// `<ros2_control>` blocks a few more).
+const URDF_MAX_DEPTH: usize = 64;
 
 /// Refuses XML shaped to exhaust the parser before it runs: quick-xml
 /// 0.39 (all urdf-rs releases use it) checks duplicate attributes in time
 /// quadratic in their number (RUSTSEC-2026-0194) and keeps every namespace
-/// declaration (RUSTSEC-2026-0195). One linear pass; the message names
-/// line and column.
+/// declaration (RUSTSEC-2026-0195). The pass uses quick-xml's own lexer,
+/// which runs in linear time without those checks, so comments,
+/// processing instructions, CDATA, DOCTYPE and quoted values are what they
+/// are (a banner comment full of `=` is a comment); entity declarations
+/// are refused (URDF has no use for them). Malformed XML is refused here
+/// too, with its line and column, which urdf-rs's errors do not give.
 pub(super) fn guard_xml(xml: &str, src: &str) -> Result<(), RobotError> {
-    let refuse = |line: usize, col: usize, what: String| RobotError::Parse {
-        path: src.to_string(),
-        message: format!("{line}:{col}: {what}"),
+    use quick_xml::events::Event;
+    let refuse = |at: usize, what: String| {
+        let (line, col) = priostack_location::line_col(xml, at);
+        RobotError::Parse {
+            path: src.to_string(),
+            message: format!("{line}:{col}: {what}"),
+        }
     };
     if xml.len() > URDF_MAX_BYTES {
         return Err(refuse(
-            1,
-            1,
+            0,
             format!(
                 "{} bytes, more than the {URDF_MAX_BYTES} a URDF may have",
                 xml.len()
             ),
         ));
     }
-    let (mut line, mut col) = (1usize, 0usize);
-    let mut in_tag = false;
-    let mut quote = None::<u8>;
-    let mut attributes = 0usize;
-    let mut tag_at = (1, 1);
-    let mut namespaces = 0usize;
-    let mut name_start = 0usize;
-    let bytes = xml.as_bytes();
-    for (i, &b) in bytes.iter().enumerate() {
-        if b == b'\n' {
-            line += 1;
-            col = 0;
-        } else {
-            col += 1;
-        }
-        if let Some(q) = quote {
-            if b == q {
-                quote = None;
+    let mut reader = quick_xml::Reader::from_str(xml);
+    let (mut depth, mut namespaces) = (0usize, 0usize);
+    loop {
+        let at = reader.buffer_position() as usize;
+        let event = reader.read_event().map_err(|e| {
+            refuse(
+                reader.error_position() as usize,
+                format!("not well-formed XML: {e}"),
+            )
+        })?;
+        let element = match &event {
+            Event::Start(e) | Event::Empty(e) => e,
+            Event::End(_) => {
+                depth = depth.saturating_sub(1);
+                continue;
             }
-            continue;
-        }
-        match b {
-            b'<' if !in_tag => {
-                in_tag = true;
-                attributes = 0;
-                tag_at = (line, col);
-            }
-            b'>' if in_tag => in_tag = false,
-            b'"' | b'\'' if in_tag => quote = Some(b),
-            b' ' | b'\t' | b'\n' | b'\r' if in_tag => name_start = i + 1,
-            b'=' if in_tag => {
-                attributes += 1;
-                if attributes > URDF_MAX_ATTRIBUTES {
+            Event::DocType(d) => {
+                if d.windows(8).any(|w| w.eq_ignore_ascii_case(b"<!ENTITY")) {
                     return Err(refuse(
-                        tag_at.0,
-                        tag_at.1,
-                        format!("an element with more than {URDF_MAX_ATTRIBUTES} attributes"),
+                        at,
+                        "a DOCTYPE declaring entities (URDF does not use them; entity \
+                         expansion is refused)"
+                            .into(),
                     ));
                 }
-                let name = xml[name_start..i].trim();
-                if name == "xmlns" || name.starts_with("xmlns:") {
-                    namespaces += 1;
-                    if namespaces > URDF_MAX_NAMESPACES {
-                        return Err(refuse(
-                            line,
-                            col,
-                            format!("more than {URDF_MAX_NAMESPACES} namespace declarations"),
-                        ));
-                    }
+                continue;
+            }
+            Event::Eof => return Ok(()),
+            _ => continue,
+        };
+        if matches!(event, Event::Start(_)) {
+            depth += 1;
+            if depth > URDF_MAX_DEPTH {
+                return Err(refuse(
+                    at,
+                    format!("elements nested more than {URDF_MAX_DEPTH} deep"),
+                ));
+            }
+        }
+        let mut attributes = element.attributes();
+        attributes.with_checks(false);
+        for (n, attribute) in attributes.enumerate() {
+            if n == URDF_MAX_ATTRIBUTES {
+                return Err(refuse(
+                    at,
+                    format!("an element with more than {URDF_MAX_ATTRIBUTES} attributes"),
+                ));
+            }
+            let attribute = attribute.map_err(|e| refuse(at, format!("a bad attribute: {e}")))?;
+            let key = attribute.key.as_ref();
+            if key == b"xmlns" || key.starts_with(b"xmlns:") {
+                namespaces += 1;
+                if namespaces > URDF_MAX_NAMESPACES {
+                    return Err(refuse(
+                        at,
+                        format!("more than {URDF_MAX_NAMESPACES} namespace declarations"),
+                    ));
                 }
             }
-            _ => {}
         }
     }
-    Ok(())
 }
 
 fn build(xml: &str, src: &str, base: &str, tip: &str) -> Result<RobotModel, RobotError> {
     guard_xml(xml, src)?;
+    // A byte order mark is not XML (editors on Windows write one).
+    let xml = xml.strip_prefix('\u{feff}').unwrap_or(xml);
     let robot = urdf_rs::read_from_string(xml).map_err(|e| RobotError::Parse {
         path: src.to_string(),
         message: e.to_string(),

@@ -537,3 +537,44 @@ fn xml_shaped_to_exhaust_the_parser_is_refused_first() {
         guard_xml(&xml, urdf).unwrap_or_else(|e| panic!("{urdf}: {e}"));
     }
 }
+
+#[test]
+fn comments_cdata_and_processing_instructions_are_not_attributes_and_hostile_xml_still_is_refused()
+{
+    let chain = r#"<link name="a"/><link name="b"/>
+  <joint name="j" type="revolute"><parent link="a"/><child link="b"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>"#;
+    let banner = format!("<!-- {} -->", "a=\"b\" ".repeat(200));
+    let friendly = format!(
+        "\u{feff}<?xml version=\"1.0\"?>\r\n{banner}\r\n<!DOCTYPE robot SYSTEM \"urdf.dtd\">\r\n\
+         <robot name=\"r\" xmlns:xacro=\"http://ros.org/wiki/xacro\">\r\n<?tool x=y?>\r\n\
+         <gazebo><![CDATA[<joint a=b c=d {}>]]></gazebo>\r\n{chain}\r\n</robot>",
+        "e=f ".repeat(100)
+    );
+    let m = RobotModel::from_urdf_str(&friendly, "a", "b").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.joint_names(), ["j"]);
+
+    let entities = format!(
+        "<?xml version=\"1.0\"?>\n<!DOCTYPE robot [<!ENTITY lol \"lol\">]>\n<robot name=\"r\">{chain}</robot>"
+    );
+    let e = RobotModel::from_urdf_str(&entities, "a", "b")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("2:1") && e.contains("entities"), "{e}");
+
+    let deep = format!(
+        "<robot name=\"r\">{chain}<gazebo>{}{}</gazebo></robot>",
+        "<x>".repeat(100),
+        "</x>".repeat(100)
+    );
+    let e = RobotModel::from_urdf_str(&deep, "a", "b")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nested more than 64 deep"), "{e}");
+
+    let broken = format!("<robot name=\"r\">\n{chain}\n<link name=\"c\"></joint>\n</robot>");
+    let e = RobotModel::from_urdf_str(&broken, "a", "b")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("5:") && e.contains("not well-formed XML"), "{e}");
+}

@@ -142,6 +142,25 @@ pub enum OnError {
     DropTask,
 }
 
+impl OnError {
+    /// The name used in stack files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OnError::Stop => "stop",
+            OnError::DropTask => "drop_task",
+        }
+    }
+}
+
+/// Periods an isolated task may take to answer by default. A late answer
+/// within them is an overrun, counted and judged by `max_overruns` as for
+/// an in-process task; the deadline is for a plugin that will not answer.
+/// One period would turn every scheduling hiccup of a child process on a
+/// non-real-time kernel into a fault (measured: 1 ms misses within seconds
+/// on an idle 2-core machine); ten stay below a robot's 20 ms command
+/// watchdog.
+pub const DEFAULT_DEADLINE_PERIODS: f64 = 10.0;
+
 /// Address-space limit of an isolated plugin's process by default, MiB.
 pub const DEFAULT_MEMORY_MB: f64 = 1024.0;
 /// The smallest `memory_mb` accepted.
@@ -178,8 +197,9 @@ impl Isolation {
 pub struct IsolationSection {
     /// In-process or in a child process.
     pub isolation: Isolation,
-    /// An isolated task must answer within this many ms of its call, else it
-    /// is a fault (default: one cycle period).
+    /// An isolated task must answer within this many ms of its call, else
+    /// its process is killed and it is a fault (default:
+    /// [`DEFAULT_DEADLINE_PERIODS`] periods).
     pub deadline_ms: f64,
     /// Address-space limit of an isolated task's process, MiB.
     pub memory_mb: f64,

@@ -183,6 +183,7 @@ impl Snapshot {
                     "priority": i + 1,
                     "ran": t.ran,
                     "dropped": t.dropped,
+                    "restarts": t.restarts,
                     "weight": finite(t.weight),
                     "rows": t.rows,
                     "rank": t.stats.rank,
@@ -471,8 +472,10 @@ pub fn stack_json(rt: &Runtime) -> Value {
         .task_plugins_versions()
         .enumerate()
         .map(|(i, (t, p, v))| {
+            let task = &stack.tasks[i];
             json!({"priority": i + 1, "name": t, "plugin": p, "version": v,
-                   "uses": stack.tasks[i].uses})
+                   "uses": task.uses, "isolation": task.isolation.isolation.as_str(),
+                   "on_error": task.on_error.as_str()})
         })
         .collect();
     let inputs: Vec<Value> = stack

@@ -216,12 +216,11 @@ pub(super) fn is_library_path(s: &str) -> bool {
 }
 
 /// `[plugins]`: the isolation defaults of every task; the deadline defaults
-/// to one cycle period (an isolated task that needs more has already cost
-/// the cycle its period).
+/// to [`DEFAULT_DEADLINE_PERIODS`] periods.
 pub(super) fn plugin_defaults(ctx: &Ctx, raw: &RawStack, rate_hz: f64) -> Result<IsolationSection> {
     let builtin = IsolationSection {
         isolation: Isolation::None,
-        deadline_ms: 1000.0 / rate_hz,
+        deadline_ms: DEFAULT_DEADLINE_PERIODS * 1000.0 / rate_hz,
         memory_mb: DEFAULT_MEMORY_MB,
         restart: 0,
     };
