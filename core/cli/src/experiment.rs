@@ -22,9 +22,10 @@ pub struct ExperimentArgs {
         default_value = "configs/stacks/proxy_tact.toml,configs/stacks/tact.toml"
     )]
     pub stacks: Vec<PathBuf>,
-    /// Scene file.
-    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
-    pub scene: PathBuf,
+    /// Scene file [default: configs/scenes/pick_place.toml]; its waypoints
+    /// must be the ones every stack's tasks visit.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
     /// Start poses, 1-based, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     pub starts: Vec<usize>,
@@ -68,13 +69,20 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     if args.reps == 0 {
         bail!("--reps must be at least 1");
     }
+    for stack in &args.stacks {
+        crate::sim::check_scene(stack, args.scene.as_deref())?;
+    }
+    let scene = args
+        .scene
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(crate::sim::DEFAULT_SCENE));
     let mut specs = Vec::new();
     for stack in &args.stacks {
         for &start in &args.starts {
             for rep in 1..=args.reps {
                 specs.push(RunSpec {
                     stack: stack.clone(),
-                    scene: args.scene.clone(),
+                    scene: scene.clone(),
                     start: start - 1,
                     seed: rep,
                     timeout: args.timeout,

@@ -15,9 +15,11 @@ use std::path::{Path, PathBuf};
 /// `experiment` and `sim-robot`).
 #[derive(clap::Args, Debug, Clone)]
 pub struct World {
-    /// Scene file (obstacles and start poses).
-    #[arg(long, default_value = "configs/scenes/pick_place.toml")]
-    pub scene: PathBuf,
+    /// Scene file (obstacles and start poses) [default:
+    /// configs/scenes/pick_place.toml]. Its waypoints must be the ones the
+    /// stack's tasks visit (see `Scene::check_waypoints_of`).
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
     /// Start pose, 1-based.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub start: u64,
@@ -28,6 +30,38 @@ pub struct World {
     /// push the arm back by contact torque / damping (`inf`: kinematic arm).
     #[arg(long, default_value_t = 20.0)]
     pub joint_damping: f64,
+}
+
+/// The scene of a simulated run without `--scene`.
+pub const DEFAULT_SCENE: &str = "configs/scenes/pick_place.toml";
+
+impl World {
+    /// The scene file: `--scene`, else [`DEFAULT_SCENE`].
+    pub fn scene_path(&self) -> PathBuf {
+        self.scene
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_SCENE))
+    }
+
+    /// Load the scene; one given with `--scene` must agree with `stack`'s
+    /// waypoints.
+    pub fn load_scene(&self, stack: &Stack) -> Result<Scene> {
+        let scene = Scene::load(&self.scene_path())?;
+        if self.scene.is_some() {
+            scene.check_waypoints_of(stack)?;
+        }
+        Ok(scene)
+    }
+}
+
+/// Refuse a `--scene` whose waypoints are not the stack's
+/// (`Scene::check_waypoints_of`); nothing to check without one.
+pub fn check_scene(stack: &Path, scene: Option<&Path>) -> Result<()> {
+    let Some(scene) = scene else {
+        return Ok(());
+    };
+    Scene::load(scene)?.check_waypoints_of(&Stack::load(stack)?)?;
+    Ok(())
 }
 
 /// The stack and the simulated world it runs in.
@@ -55,7 +89,7 @@ impl World {
     pub fn plant(&self, runtime: &Runtime) -> Result<SimPlant> {
         Ok(SimPlant::new(
             runtime,
-            Scene::load(&self.scene)?,
+            self.load_scene(runtime.stack())?,
             self.start as usize - 1,
             self.sim_config(runtime.dt()),
         )?)
@@ -91,9 +125,10 @@ pub fn d_bar(stack_path: &Path) -> Option<f64> {
 /// Run `priostack sim`.
 pub fn run(args: &SimArgs) -> Result<()> {
     let t = &args.target;
+    check_scene(&t.stack, t.world.scene.as_deref())?;
     let spec = RunSpec {
         stack: t.stack.clone(),
-        scene: t.world.scene.clone(),
+        scene: t.world.scene_path(),
         start: t.world.start as usize - 1,
         seed: t.world.seed,
         timeout: args.timeout,

@@ -99,7 +99,7 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
     let qdd_max = acceleration_limits(&stack, &model)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.stack.display()))?;
     let dt = 1.0 / stack.robot.rate_hz;
-    let scene = Scene::load(&args.world.scene)?;
+    let scene = Scene::load(&args.world.scene_path())?;
     let config = args.world.sim_config(dt);
     let mut sim = simulator_for(&stack, model, scene, args.world.start as usize - 1, config)?;
 
@@ -158,7 +158,7 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         stack.robot.urdf.display(),
         dof,
         stack.robot.rate_hz,
-        args.world.scene.display(),
+        args.world.scene_path().display(),
         args.world.start,
         state_in.topic
     );

@@ -5,7 +5,7 @@
 use std::process::Output;
 
 mod common;
-use common::{priostack, repo, text};
+use common::{LOOPBACK_ANY_PORT, priostack, repo, text};
 
 #[test]
 fn check_lists_the_tasks_in_priority_order_with_versions() {
@@ -236,6 +236,8 @@ fn sim_and_experiment_write_their_outputs() {
 fn run_paces_the_stack_and_reports_cycle_statistics() {
     let o = priostack(&[
         "run",
+        "--listen",
+        LOOPBACK_ANY_PORT,
         "configs/stacks/tact.toml",
         "--in-process",
         "--seconds",
@@ -257,4 +259,55 @@ fn run_paces_the_stack_and_reports_cycle_statistics() {
         out.contains("cycle time: p50") && out.contains("status: Running"),
         "{out}"
     );
+}
+
+#[test]
+fn a_scene_with_other_waypoints_than_the_stack_visits_is_refused_naming_both() {
+    // The UR5 scene has its own waypoints; proxy_tact.toml visits pick_place's.
+    for cmd in [
+        &["sim", "configs/stacks/proxy_tact.toml"][..],
+        &["experiment", "--stacks", "configs/stacks/proxy_tact.toml"][..],
+        &[
+            "run",
+            "--listen",
+            LOOPBACK_ANY_PORT,
+            "--in-process",
+            "configs/stacks/proxy_tact.toml",
+            "--seconds",
+            "1",
+        ][..],
+    ] {
+        let mut args = cmd.to_vec();
+        args.extend(["--scene", "configs/scenes/ur5_pick_place.toml"]);
+        let o = priostack(&args);
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{cmd:?}: {out}{err}");
+        assert!(
+            err.contains("task `trajectory`")
+                && err.contains("pick_place.toml#waypoint")
+                && err.contains("configs/scenes/ur5_pick_place.toml has other `waypoint` entries"),
+            "{cmd:?}: {err}"
+        );
+    }
+    // A scene with other clutter on the same path is fine (panda_free.toml:
+    // pick_place.toml's waypoints and starts without the boxes), and so is
+    // the scene the stack names.
+    for scene in [
+        "configs/scenes/panda_free.toml",
+        "configs/scenes/pick_place.toml",
+    ] {
+        let o = priostack(&[
+            "run",
+            "--listen",
+            LOOPBACK_ANY_PORT,
+            "--in-process",
+            "configs/stacks/proxy_tact.toml",
+            "--seconds",
+            "0.2",
+            "--scene",
+            scene,
+        ]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{scene}: {out}{err}");
+    }
 }

@@ -7,7 +7,7 @@ mod common;
 #[path = "../../../tests/hostile/mod.rs"]
 mod hostile;
 
-use common::{priostack, priostack_command, repo, text};
+use common::{LOOPBACK_ANY_PORT, priostack, priostack_command, repo, text};
 use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::Duration;
@@ -122,6 +122,8 @@ fn an_in_process_hang_is_ended_by_the_stall_watchdog_in_sim_and_run() {
     .unwrap();
     let o = priostack(&[
         "run",
+        "--listen",
+        LOOPBACK_ANY_PORT,
         "--in-process",
         tolerant.to_str().unwrap(),
         "--seconds",
@@ -142,6 +144,8 @@ fn overruns_in_real_time_name_the_slow_task() {
     let json = dir.join("run.json");
     let o = priostack(&[
         "run",
+        "--listen",
+        LOOPBACK_ANY_PORT,
         "--in-process",
         stack.to_str().unwrap(),
         "--seconds",
@@ -245,6 +249,8 @@ fn sigint_to_run_is_a_safe_stop_a_report_and_130() {
     let o = signalled(
         &[
             "run",
+            "--listen",
+            LOOPBACK_ANY_PORT,
             "--in-process",
             stack.to_str().unwrap(),
             "--seconds",

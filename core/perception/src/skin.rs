@@ -40,6 +40,7 @@ const DONE: u8 = 2;
 #[derive(Clone, Debug)]
 pub struct ContactExtractor {
     params: SkinParams,
+    counts_per_newton: Option<f64>,
     baseline: f64,
     min_raw: u16,
     max_raw: u16,
@@ -60,6 +61,7 @@ pub struct ContactExtractor {
 impl ContactExtractor {
     /// Builds the extractor for one skin calibration.
     pub fn new(calib: &SkinCalibration, params: SkinParams) -> Self {
+        let counts_per_newton = calib.counts_per_newton();
         let n = calib.len();
         let taxels = calib.taxels();
         let mut adj_start = Vec::with_capacity(n + 1);
@@ -78,6 +80,7 @@ impl ContactExtractor {
         }
         Self {
             params,
+            counts_per_newton,
             baseline: f64::from(calib.baseline()),
             min_raw: calib.min_raw(),
             max_raw: calib.max_raw(),
@@ -92,6 +95,11 @@ impl ContactExtractor {
             state: vec![OFF; n],
             stack: Vec::with_capacity(n),
         }
+    }
+
+    /// The calibration's physical scale (raw counts per newton), if declared.
+    pub fn counts_per_newton(&self) -> Option<f64> {
+        self.counts_per_newton
     }
 
     /// Upper bound on the contacts of one frame: the capacity `process`

@@ -439,3 +439,52 @@ fn input_errors_and_capacity() {
         }
     }
 }
+
+/// The worked example of docs/PAYLOADS.md ("ToF zone geometry"), read from
+/// the document itself, is what the code computes.
+#[test]
+fn the_documented_worked_example_is_what_the_code_computes() {
+    let doc = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/PAYLOADS.md"),
+    )
+    .unwrap();
+    let start = doc
+        .find("**Worked example: the shipped ring**")
+        .expect("the worked example");
+    let mut rows = 0;
+    let table = doc[start..]
+        .lines()
+        .skip_while(|l| !l.starts_with("| zone"))
+        .skip(2)
+        .take_while(|l| l.starts_with('|'));
+    for line in table {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let k: usize = cells[1].split_whitespace().next().unwrap().parse().unwrap();
+        let ij: Vec<usize> = cells[2]
+            .split(',')
+            .map(|v| v.trim().parse().unwrap())
+            .collect();
+        assert_eq!(
+            (ij[0], ij[1]),
+            (k / 8, k % 8),
+            "zone {k}: row k / 8, column k % 8"
+        );
+        let u: Vec<f64> = cells[4]
+            .trim_matches(|c| c == '(' || c == ')')
+            .split(',')
+            .map(|v| v.trim().replace('−', "-").parse().unwrap())
+            .collect();
+        let d = zone_direction(8, 45.0, k / 8, k % 8);
+        for (a, b) in [d.x, d.y, d.z].iter().zip(&u) {
+            assert!((a - b).abs() <= 5e-7, "zone {k}: code {d:?}, docs {u:?}");
+        }
+        rows += 1;
+    }
+    assert!(rows >= 4, "{rows} rows of the worked example read");
+    // The point of zone 9 at 200 mm, also in the text.
+    let p = zone_point(8, 45.0, 1, 1, 0.2);
+    assert!(
+        doc.contains(&format!("({:.6}, {:.6}, 0.200)", p.x, p.y).replace('-', "−")),
+        "{p:?}"
+    );
+}

@@ -22,9 +22,10 @@ pub mod layout;
 pub mod scene;
 pub mod sim;
 
-pub use scene::{Scene, SceneBox, SceneError, StartPose};
+pub use scene::{Scene, SceneBox, SceneError, StartPose, WaypointMismatch};
 pub use sim::{
-    GroundTruth, SensorSample, SimConfig, SimError, Simulator, TOF_STATUS_DROPPED, TofSample,
+    GroundTruth, SKIN_COUNTS_PER_NEWTON, SensorSample, SimConfig, SimError, Simulator,
+    TOF_STATUS_DROPPED, TofSample,
 };
 pub mod experiment;
 pub mod lockstep;

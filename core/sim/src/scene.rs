@@ -370,3 +370,130 @@ mod tests {
         assert!(e.to_string().contains("/nonexistent/scene.toml"));
     }
 }
+
+/// A scene given to a simulated run whose waypoints are not the ones a task
+/// of the stack visits (the run would visit one file's waypoints among
+/// another file's boxes).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "task `{task}` visits the waypoints of {named} (`waypoints = \"{spec}\"`), but the scene \
+     {scene} {what}: point the task's `waypoints` at \"{scene}#{key}\" in a copy of the stack, \
+     or leave out --scene"
+)]
+pub struct WaypointMismatch {
+    /// The task.
+    pub task: String,
+    /// The file its `waypoints` names, resolved.
+    pub named: PathBuf,
+    /// Its `waypoints` parameter as written.
+    pub spec: String,
+    /// The scene file given.
+    pub scene: PathBuf,
+    /// The key inside the file.
+    pub key: String,
+    /// What differs.
+    pub what: String,
+}
+
+impl Scene {
+    /// The one rule between a scene given to a simulated run and the stack:
+    /// every task parameter `waypoints = "FILE#KEY"` (the trajectory task's
+    /// convention; an inline list is the task's own business) must name this
+    /// scene's file, or a file whose `KEY` holds exactly what this scene's
+    /// `KEY` holds (a scene with other clutter on the same path, like
+    /// `panda_free.toml` for `pick_place.toml`). Waypoints are never swapped
+    /// behind the stack's back: the stack file says what a run visits.
+    pub fn check_waypoints_of(
+        &self,
+        stack: &priostack_engine::config::Stack,
+    ) -> Result<(), Box<WaypointMismatch>> {
+        let read = |p: &Path| -> Option<toml::Value> {
+            let text = std::fs::read_to_string(p).ok()?;
+            toml::from_str::<toml::Table>(&text)
+                .ok()
+                .map(toml::Value::Table)
+        };
+        let at = |v: &toml::Value, key: &str| -> Option<toml::Value> {
+            key.split('.').try_fold(v, |v, part| v.get(part)).cloned()
+        };
+        let mine = read(&self.path);
+        for task in &stack.tasks {
+            let Some(toml::Value::String(spec)) = task.params.get("waypoints") else {
+                continue;
+            };
+            let (file, key) = spec.split_once('#').unwrap_or((spec.as_str(), "waypoints"));
+            let named = stack.dir.join(file);
+            let same_file = match (named.canonicalize(), self.path.canonicalize()) {
+                (Ok(a), Ok(b)) => a == b,
+                _ => false,
+            };
+            if same_file {
+                continue;
+            }
+            let theirs = read(&named).and_then(|v| at(&v, key));
+            let ours = mine.as_ref().and_then(|v| at(v, key));
+            let what = match (&ours, &theirs) {
+                (Some(a), Some(b)) if a == b => continue,
+                (None, _) => format!("has no `{key}`"),
+                _ => format!("has other `{key}` entries"),
+            };
+            return Err(Box::new(WaypointMismatch {
+                task: task.name.clone(),
+                named,
+                spec: spec.clone(),
+                scene: self.path.clone(),
+                key: key.to_string(),
+                what,
+            }));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod waypoint_rule {
+    use super::*;
+    use priostack_engine::config::Stack;
+
+    fn repo(p: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
+    }
+
+    #[test]
+    fn a_scene_must_hold_the_waypoints_the_stack_visits() {
+        let stack = Stack::load(&repo("configs/stacks/proxy_tact.toml")).unwrap();
+        for ok in ["pick_place.toml", "panda_free.toml"] {
+            let scene = Scene::load(&repo(&format!("configs/scenes/{ok}"))).unwrap();
+            scene
+                .check_waypoints_of(&stack)
+                .unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
+        let ur5 = Scene::load(&repo("configs/scenes/ur5_pick_place.toml")).unwrap();
+        let e = ur5.check_waypoints_of(&stack).unwrap_err();
+        assert_eq!(
+            (e.task.as_str(), e.key.as_str()),
+            ("trajectory", "waypoint")
+        );
+        assert!(
+            e.named.ends_with("pick_place.toml"),
+            "{}",
+            e.named.display()
+        );
+
+        // A scene file without the key at all, written next to the stack.
+        let dir = std::env::temp_dir().join(format!("priostack-scene-rule-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bare = dir.join("bare.toml");
+        std::fs::write(
+            &bare,
+            "[[start]]\nname = \"s\"\nq = [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785]\n",
+        )
+        .unwrap();
+        let e = Scene::load(&bare)
+            .unwrap()
+            .check_waypoints_of(&stack)
+            .unwrap_err();
+        assert!(e.to_string().contains("has no `waypoint`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -106,7 +106,16 @@ fn contacts_appear_in_monitoring() {
     let first = &c["contacts"][0];
     assert_eq!(first["input"], "skin");
     assert!(first["link"].as_str().unwrap().starts_with("panda_"));
-    assert!(first["force"].as_f64().unwrap() > 0.0);
+    let force = first["force"].as_f64().unwrap();
+    assert!(force > 0.0);
+    // The shipped skin declares its scale: newtons next to the raw counts.
+    let force_n = first["force_n"]
+        .as_f64()
+        .expect("force_n with counts_per_newton");
+    assert!(
+        (force_n - force / priostack_sim::SKIN_COUNTS_PER_NEWTON).abs() < 1e-9 * force,
+        "{first}"
+    );
 }
 
 #[test]

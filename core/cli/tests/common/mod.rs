@@ -53,3 +53,8 @@ pub fn text(o: &Output) -> (String, String) {
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
 }
+
+/// `--listen` for a `priostack run` whose stack monitors over zenoh: any
+/// free loopback port, so that tests running at the same time do not fight
+/// over the shipped configuration's 7447.
+pub const LOOPBACK_ANY_PORT: &str = "tcp/127.0.0.1:0";

@@ -190,6 +190,8 @@ pub struct Names {
     pub max_age_ms: Vec<f64>,
     /// Where each task's plugin runs, with its deadline and memory limit.
     pub isolation: Vec<IsolationSection>,
+    /// Raw counts per newton of each skin input, where declared.
+    pub counts_per_newton: Vec<Option<f64>>,
 }
 
 impl Names {
@@ -211,6 +213,7 @@ impl Names {
                 .map(|n| rt.stack().inputs[n].max_age_ms)
                 .collect(),
             isolation: rt.stack().tasks.iter().map(|t| t.isolation).collect(),
+            counts_per_newton: rt.input_counts_per_newton().collect(),
         }
     }
 

@@ -148,6 +148,14 @@ impl Runtime {
     pub fn input_kinds(&self) -> impl Iterator<Item = InputKind> + '_ {
         self.inputs.iter().map(|i| i.kind)
     }
+    /// Each input's skin scale (raw counts per newton), where its skin
+    /// calibration declares one.
+    pub fn input_counts_per_newton(&self) -> impl Iterator<Item = Option<f64>> + '_ {
+        self.inputs.iter().map(|i| match &i.perception {
+            inputs::Perception::Skin { extractor, .. } => extractor.counts_per_newton(),
+            _ => None,
+        })
+    }
     /// Task names in priority order.
     pub fn task_names(&self) -> impl Iterator<Item = &str> {
         self.tasks.iter().map(|t| t.name.as_str())

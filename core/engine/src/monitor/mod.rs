@@ -230,6 +230,12 @@ impl Snapshot {
                     "point": c.point.map(finite),
                     "normal": c.normal.map(finite),
                     "force": finite(c.force),
+                    "force_n": names
+                        .counts_per_newton
+                        .get(*i)
+                        .copied()
+                        .flatten()
+                        .map(|k| finite(c.force / k)),
                 })
             })
             .collect();

@@ -9,6 +9,7 @@ fn faults_are_described_by_name() {
         links: vec![],
         max_age_ms: vec![250.0],
         isolation: vec![],
+        counts_per_newton: vec![],
     };
     assert_eq!(
         names.describe(&Fault::TaskOutput {

@@ -31,6 +31,7 @@ struct RawSkinHeader {
     max_raw: Spanned<u16>,
     pitch: Option<Spanned<f64>>,
     taxel_diameter: Option<Spanned<f64>>,
+    counts_per_newton: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -86,6 +87,7 @@ pub struct SkinCalibration {
     max_raw: u16,
     pitch: Option<f64>,
     taxel_diameter: Option<f64>,
+    counts_per_newton: Option<f64>,
     patches: Vec<SkinPatch>,
     taxels: Vec<Taxel>,
     // Neighbours in CSR form, each list sorted: neighbours of k are
@@ -113,6 +115,7 @@ impl CalibrationFile for SkinCalibration {
             max_raw: *h.max_raw.get_ref(),
             pitch: h.pitch.as_ref().map(|v| *v.get_ref()),
             taxel_diameter: h.taxel_diameter.as_ref().map(|v| *v.get_ref()),
+            counts_per_newton: h.counts_per_newton.as_ref().map(|v| *v.get_ref()),
             patches: taxels.patches,
             taxels: taxels.taxels,
             neighbour_start: taxels.neighbour_start,
@@ -174,6 +177,12 @@ impl SkinCalibration {
     pub fn taxel_diameter(&self) -> Option<f64> {
         self.taxel_diameter
     }
+
+    /// The skin's physical scale, if the file declares it: raw counts above
+    /// baseline per newton pressing on one taxel.
+    pub fn counts_per_newton(&self) -> Option<f64> {
+        self.counts_per_newton
+    }
     /// Patches in file order.
     pub fn patches(&self) -> &[SkinPatch] {
         &self.patches
@@ -229,6 +238,17 @@ fn check_header(h: &RawSkinHeader, at: &dyn Fn(Range<usize>) -> Location) -> Res
                 message: format!("{key} must be a positive length in metres"),
             });
         }
+    }
+    if let Some(v) = &h.counts_per_newton
+        && !(v.get_ref().is_finite() && *v.get_ref() > 0.0)
+    {
+        return Err(CalibrationError::Invalid {
+            at: at(v.span()),
+            message: format!(
+                "counts_per_newton must be a finite number > 0 (raw counts per newton), found {}",
+                v.get_ref()
+            ),
+        });
     }
     Ok(())
 }

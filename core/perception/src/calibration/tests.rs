@@ -186,3 +186,25 @@ fn errors_after_a_non_ascii_comment_point_where_an_editor_shows_them() {
         "{e}"
     );
 }
+
+#[test]
+fn the_skin_declares_its_physical_scale_or_is_refused_where_it_says_nonsense() {
+    let t0 = "{ id = 0, position = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }";
+    let patch = format!("[[patch]]\nname = \"p\"\nlink = \"panda_hand\"\ntaxels = [{t0}]\n");
+    let scaled = |v: &str| {
+        SkinCalibration::from_str(
+            &format!("{HEADER}counts_per_newton = {v}\n{patch}"),
+            Path::new("mem.toml"),
+            &links,
+        )
+    };
+    assert_eq!(scaled("250.0").unwrap().counts_per_newton(), Some(250.0));
+    assert_eq!(skin(&patch).unwrap().counts_per_newton(), None);
+    for bad in ["0.0", "-3.0", "nan", "inf"] {
+        let e = scaled(bad).unwrap_err().to_string();
+        assert!(
+            e.starts_with("mem.toml:6:21: ") && e.contains("counts_per_newton must be"),
+            "{bad}: {e}"
+        );
+    }
+}

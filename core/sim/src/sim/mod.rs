@@ -47,6 +47,11 @@ use tof_model::Tof;
 /// than 5 or 9 is invalid for the perception.
 pub const TOF_STATUS_DROPPED: u8 = 4;
 
+/// Raw counts above baseline per newton on one taxel of the simulated skin
+/// (`SimConfig::skin_sensitivity`'s default; `configs/skins/panda.toml`
+/// declares the same as its `counts_per_newton`).
+pub const SKIN_COUNTS_PER_NEWTON: f64 = 250.0;
+
 /// Simulation parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {
@@ -94,7 +99,7 @@ impl Default for SimConfig {
             // With the default box stiffness (1000 N/m) a taxel 1 mm deep reads 300
             // counts, 2 mm 700, 10 mm 7500 and 20 mm 25000 (saturation): a light
             // 1–2 mm brush over a 2 cm face sums to a few thousand counts.
-            skin_sensitivity: 250.0,
+            skin_sensitivity: SKIN_COUNTS_PER_NEWTON,
             skin_stiffening: 0.005,
             skin_spread: 0.3,
             skin_rate_hz: 20.0,

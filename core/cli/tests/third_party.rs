@@ -1,0 +1,118 @@
+//! A third party builds from the documentation: a Python iceoryx2 process
+//! (`examples/sensor_driver_python/create_services_first.py`, the PyPI
+//! `iceoryx2` package only) creates every service of a stack with exactly
+//! the settings `docs/PAYLOADS.md` documents, before priostack starts; then
+//! `priostack run` opens all of them.
+
+use priostack_iceoryx2::SERVICE;
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+mod common;
+use common::{priostack, repo, text};
+
+fn python() -> PathBuf {
+    let o = Command::new("bash")
+        .arg(repo().join("scripts/python-env.sh"))
+        .output()
+        .expect("run scripts/python-env.sh");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    PathBuf::from(String::from_utf8(o.stdout).unwrap().trim())
+}
+
+fn script() -> PathBuf {
+    repo().join("examples/sensor_driver_python/create_services_first.py")
+}
+
+#[test]
+fn the_scripts_settings_are_the_transports() {
+    let text = std::fs::read_to_string(script()).unwrap();
+    let value = |name: &str| -> usize {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{name} = ")))
+            .unwrap_or_else(|| panic!("{name} in the script"));
+        line.split('=')
+            .nth(1)
+            .unwrap()
+            .split('#')
+            .next()
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap()
+    };
+    assert_eq!(value("PAYLOAD_ALIGNMENT"), SERVICE.payload_alignment);
+    assert_eq!(value("HISTORY_SIZE"), SERVICE.history_size);
+    assert_eq!(
+        value("SUBSCRIBER_MAX_BUFFER_SIZE"),
+        SERVICE.subscriber_max_buffer_size
+    );
+    assert_eq!(
+        value("SUBSCRIBER_MAX_BORROWED_SAMPLES"),
+        SERVICE.subscriber_max_borrowed_samples
+    );
+    assert_eq!(value("MAX_PUBLISHERS"), SERVICE.max_publishers);
+    assert_eq!(value("MAX_SUBSCRIBERS"), SERVICE.max_subscribers);
+}
+
+#[test]
+fn services_a_python_process_created_first_with_the_documented_settings_are_opened() {
+    let prefix = format!("third{}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("priostack-{prefix}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let configs = repo().join("configs");
+    let stack = std::fs::read_to_string(configs.join("stacks/proxy_tact.toml"))
+        .unwrap()
+        .replace("\"../", &format!("\"{}/", configs.display()))
+        .replace("topic = \"panda/", &format!("topic = \"{prefix}/"))
+        .replace("enabled = true", "enabled = false");
+    let stack_path = dir.join("stack.toml");
+    std::fs::write(&stack_path, stack).unwrap();
+
+    let mut creator = Command::new(python());
+    creator.arg(script());
+    for topic in ["joint_state", "skin", "tof", "command"] {
+        creator.arg("--service").arg(format!("{prefix}/{topic}"));
+    }
+    let mut creator = creator
+        .arg("--seconds")
+        .arg("120")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start create_services_first.py");
+    let mut lines = BufReader::new(creator.stdout.take().unwrap()).lines();
+    let started = Instant::now();
+    let first = lines.next().and_then(Result::ok).unwrap_or_default();
+    assert_eq!(
+        first,
+        "created",
+        "create_services_first.py said {first:?} after {:?}",
+        started.elapsed()
+    );
+
+    let o = priostack(&[
+        "run",
+        stack_path.to_str().unwrap(),
+        "--startup-timeout",
+        "2",
+    ]);
+    let _ = creator.kill();
+    let _ = creator.wait();
+    let (out, err) = text(&o);
+    // Every port opened: the run starts and waits for a joint state that
+    // never comes (the script publishes nothing).
+    assert!(out.contains("running"), "{out}{err}");
+    assert!(
+        err.contains(&format!(
+            "no joint state on `{prefix}/joint_state` within 2"
+        )),
+        "{out}{err}"
+    );
+    assert!(!err.contains("cannot open"), "{err}");
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
