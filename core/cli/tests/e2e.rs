@@ -12,28 +12,13 @@ use std::time::{Duration, Instant};
 mod common;
 #[path = "../../../tests/hostile/mod.rs"]
 mod hostile;
-use common::{priostack_command as priostack, repo};
+use common::{priostack_command as priostack, python, repo};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("priostack-e2e-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// The examples' Python (a venv with eclipse-zenoh and iceoryx2, created
-/// once by `scripts/python-env.sh`).
-fn python() -> PathBuf {
-    let o = Command::new("bash")
-        .arg(repo().join("scripts/python-env.sh"))
-        .output()
-        .expect("run scripts/python-env.sh");
-    assert!(
-        o.status.success(),
-        "python-env.sh failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    PathBuf::from(String::from_utf8(o.stdout).unwrap().trim())
 }
 
 /// `--rt-priority` arguments for the real-time processes where this machine

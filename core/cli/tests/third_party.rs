@@ -11,16 +11,7 @@ use std::process::{Command, Stdio};
 use std::time::Instant;
 
 mod common;
-use common::{priostack, repo, text};
-
-fn python() -> PathBuf {
-    let o = Command::new("bash")
-        .arg(repo().join("scripts/python-env.sh"))
-        .output()
-        .expect("run scripts/python-env.sh");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    PathBuf::from(String::from_utf8(o.stdout).unwrap().trim())
-}
+use common::{priostack, python, repo, text};
 
 fn script() -> PathBuf {
     repo().join("examples/sensor_driver_python/create_services_first.py")

@@ -17,7 +17,7 @@ use crate::protocol::{
 use priostack_abi::PsInput;
 use priostack_engine::config::Stack;
 use priostack_engine::host::call::{CallContext, JacobianService, OutputBuffers};
-use priostack_engine::host::{CreateArgs, Plugin, TaskInstance};
+use priostack_engine::host::{Plugin, TaskInstance};
 use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::robot::{Kinematics, RobotModel};
 use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber, Svc};
@@ -137,21 +137,8 @@ impl Host {
             RobotModel::from_urdf_file(&stack.robot.urdf, &stack.robot.base, &stack.robot.tip)
                 .map_err(|e| e.to_string())?;
         let plugin = Plugin::load(&args.plugin).map_err(|e| e.to_string())?;
-        let params = toml::Value::Table(task.params.clone());
-        let instance = TaskInstance::create(
-            plugin,
-            &CreateArgs {
-                robot: &model,
-                rate_hz: stack.robot.rate_hz,
-                task_name: &task.name,
-                stack_path: &stack.path,
-                stack_text: &stack.text,
-                task_index: task.index,
-                inputs: &task.uses,
-                params: Some(&params),
-            },
-        )
-        .map_err(|e| e.to_string())?;
+        let instance =
+            TaskInstance::create_for(plugin, &model, &stack, task).map_err(|e| e.to_string())?;
         let shape = Shape {
             dof: model.dof(),
             links: model.link_names().len(),

@@ -58,3 +58,18 @@ pub fn text(o: &Output) -> (String, String) {
 /// free loopback port, so that tests running at the same time do not fight
 /// over the shipped configuration's 7447.
 pub const LOOPBACK_ANY_PORT: &str = "tcp/127.0.0.1:0";
+
+/// The examples' Python (a venv with eclipse-zenoh, iceoryx2 and mcap,
+/// created once by `scripts/python-env.sh`).
+pub fn python() -> PathBuf {
+    let o = Command::new("bash")
+        .arg(repo().join("scripts/python-env.sh"))
+        .output()
+        .expect("run scripts/python-env.sh");
+    assert!(
+        o.status.success(),
+        "python-env.sh failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    PathBuf::from(String::from_utf8(o.stdout).unwrap().trim())
+}

@@ -13,9 +13,7 @@ use crate::config::{
     InputKind, Isolation, Location, PerceptionSection, PluginRef, Projector, Stack,
 };
 use crate::host::isolated::{SpawnError, SpawnSpec, Spawner};
-use crate::host::{
-    CreateArgs, CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path,
-};
+use crate::host::{CreateError, LoadError, Plugin, TaskInstance, find_plugin, search_path};
 use crate::perception::CalibrationFile;
 use crate::perception::{
     CalibrationError, ContactExtractor, ObstacleExtractor, SkinCalibration, SkinParams,
@@ -310,25 +308,12 @@ pub(super) fn build(stack: Stack, spawner: Option<&dyn Spawner>) -> Result<Runti
                     p
                 }
             };
-            let params = toml::Value::Table(task.params.clone());
-            let input_names = task.uses.clone();
             Instance::Local(
-                TaskInstance::create(
-                    plugin,
-                    &CreateArgs {
-                        robot: &model,
-                        rate_hz: stack.robot.rate_hz,
-                        task_name: &task.name,
-                        stack_path: &stack.path,
-                        stack_text: &stack.text,
-                        task_index: task.index,
-                        inputs: &input_names,
-                        params: Some(&params),
-                    },
-                )
-                .map_err(|source| BuildError::Create {
-                    loc: stack.location(&task.span),
-                    source: Box::new(source),
+                TaskInstance::create_for(plugin, &model, &stack, task).map_err(|source| {
+                    BuildError::Create {
+                        loc: stack.location(&task.span),
+                        source: Box::new(source),
+                    }
                 })?,
             )
         };

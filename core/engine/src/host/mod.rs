@@ -400,6 +400,31 @@ pub struct TaskInstance {
 unsafe impl Send for TaskInstance {}
 
 impl TaskInstance {
+    /// Create `plugin`'s instance for `task` of `stack` (its name, params,
+    /// inputs and place in the file): the one way the runtime and the
+    /// plugin host create tasks, so both hand a plugin the same arguments.
+    pub fn create_for(
+        plugin: Arc<Plugin>,
+        robot: &RobotModel,
+        stack: &crate::config::Stack,
+        task: &crate::config::TaskSection,
+    ) -> Result<TaskInstance, CreateError> {
+        let params = toml::Value::Table(task.params.clone());
+        TaskInstance::create(
+            plugin,
+            &CreateArgs {
+                robot,
+                rate_hz: stack.robot.rate_hz,
+                task_name: &task.name,
+                stack_path: &stack.path,
+                stack_text: &stack.text,
+                task_index: task.index,
+                inputs: &task.uses,
+                params: Some(&params),
+            },
+        )
+    }
+
     /// Create an instance of `plugin` for one task of the stack.
     pub fn create(plugin: Arc<Plugin>, args: &CreateArgs<'_>) -> Result<TaskInstance, CreateError> {
         let strs = |v: &[String]| v.iter().map(|s| PsStr::new(s)).collect::<Vec<_>>();
