@@ -48,9 +48,16 @@ if want isolation; then
     # process, in alternating rounds so that load from other jobs falls on
     # both alike.
     rm -f "$out"/iso-*.json
+    # One isolated task: the paper stack with only `avoid` in a host process.
+    one="$out/proxy_tact_isolated_avoid.toml"
+    sed -e "s|\"\.\./|\"$repo/configs/|g" \
+        -e 's|^plugin = "obstacle"$|plugin = "obstacle"\nisolation = "process"|' \
+        configs/stacks/proxy_tact.toml >"$one"
+    grep -q '^isolation = "process"$' "$one"
     for round in 1 2 3; do
-        for variant in none process; do
+        for variant in none one process; do
             stack=configs/stacks/proxy_tact.toml
+            [[ $variant == one ]] && stack="$one"
             [[ $variant == process ]] && stack=configs/stacks/proxy_tact_isolated.toml
             "$target/release/priostack" bench "$stack" --seconds 10 \
                 --json "$out/iso-$variant-$round.json" | tee -a "$out/isolation.log"

@@ -273,31 +273,39 @@ def main():
     else:
         w(f"## {heading}\n")
         rounds = min(len(iso["none"]), len(iso["process"]))
-        w(f"`configs/stacks/proxy_tact.toml` against `configs/stacks/proxy_tact_isolated.toml` (all three tasks, "
+        w(f"`configs/stacks/proxy_tact.toml` in process, with only its `avoid` task isolated, and "
+          f"`configs/stacks/proxy_tact_isolated.toml` (all three tasks, "
           f"each in its own `priostack-plugin-host` process; same commands bit for bit), `priostack bench --seconds 10`, "
           f"release, {rounds} alternating rounds; each figure is the median over the rounds of that round's percentile. "
           "Allocations are the controller process's (the hosts' own are theirs).\n")
         med = lambda xs: statistics.median(xs)
         stats = {}
-        for variant in ("none", "process"):
+        variants = [v for v in ("none", "one", "process") if iso.get(v)]
+        for variant in variants:
             runs = iso[variant]
             stats[variant] = {k: med([r["cycle_us"][k] for r in runs]) for k in ("p50", "p99", "p999", "max")}
             stats[variant]["alloc"] = max(r["allocations_per_cycle"] for r in runs)
             stats[variant]["tasks"] = med([r["stages_us"].get("tasks", float("nan")) for r in runs])
         w("| isolation | p50 | p99 | p99.9 | max | tasks stage (median) | allocations / cycle |\n|---|---|---|---|---|---|---|")
-        for variant, label in (("none", "none (in process)"), ("process", "process (3 hosts)")):
+        labels = {"none": "none (in process)", "one": "`avoid` only (1 host)", "process": "process (3 hosts)"}
+        for variant in variants:
+            label = labels[variant]
             x = stats[variant]
             w(f"| {label} | {x['p50']:.2f} µs | {x['p99']:.2f} µs | {x['p999']:.2f} µs | {x['max']:.1f} µs | "
               f"{x['tasks']:.2f} µs | {x['alloc']} |")
         n, p = stats["none"], stats["process"]
-        w(f"\nIsolated / in process: p50 {p['p50'] / n['p50']:.1f}×, p99 {p['p99'] / n['p99']:.1f}×, "
-          f"tasks stage {p['tasks'] / n['tasks']:.1f}×; added per cycle at the median: {p['p50'] - n['p50']:.1f} µs "
-          f"for 3 isolated tasks, {(p['p50'] - n['p50']) / 3:.1f} µs each. Each request wakes a host process blocked "
+        if "one" in stats:
+            o1 = stats["one"]
+            w(f"\nOne isolated task (`avoid`) / in process: p50 {o1['p50'] / n['p50']:.1f}×, p99 {o1['p99'] / n['p99']:.1f}×; "
+              f"added at the median {o1['p50'] - n['p50']:.1f} µs, at p99 {o1['p99'] - n['p99']:.1f} µs.")
+        w(f"\nWhole stack isolated / in process: p50 {p['p50'] / n['p50']:.1f}×, p99 {p['p99'] / n['p99']:.1f}×, "
+          f"tasks stage {p['tasks'] / n['tasks']:.1f}×; added per cycle at the median: {p['p50'] - n['p50']:.1f} µs, "
+          f"at p99 {p['p99'] - n['p99']:.1f} µs, for 3 isolated tasks. Each request wakes a host process blocked "
           "on an iceoryx2 event; the hosts run in parallel with each other and with the in-process tasks only as far "
           f"as the machine has cores ({os.cpu_count()} here, shared by the controller and three hosts). "
           "The allocations are iceoryx2 0.10's: every `Publisher::loan_slice` allocates one small shared-state "
-          "block (`ChunkMutSharedState::new`, 104 bytes), one per isolated task's request; the controller's own "
-          "code allocates nothing per cycle.\n")
+          "block (`ChunkMutSharedState::new`, 104 bytes), one per isolated task's request; the rest of the controller "
+          "allocates nothing per cycle.\n")
         targets.append(("isolated paper stack: p99 ≤ 100 µs", f"{p['p99']:.1f} µs", p["p99"] <= 100))
         targets.append(("isolated paper stack: 0 allocations per cycle", str(p["alloc"]), p["alloc"] == 0))
 

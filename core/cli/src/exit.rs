@@ -110,6 +110,10 @@ pub fn of_run(r: &priostack_sim::experiment::RunResult) -> anyhow::Result<()> {
                 .unwrap_or_else(|| Ended::error(SAFE_STOP, "stop requested")))
         }
         Ending::SafeStop => Err(Ended::error(SAFE_STOP, failure)),
+        Ending::Timeout if !r.dropped.is_empty() => Err(Ended::error(
+            TIMEOUT,
+            format!("{failure}; {}", dropped_text(&r.dropped)),
+        )),
         Ending::Timeout => Err(Ended::error(TIMEOUT, failure)),
         Ending::Done => finished_without(&r.dropped),
     }
@@ -120,17 +124,19 @@ fn finished_without<S: AsRef<str>>(dropped: &[S]) -> anyhow::Result<()> {
     if dropped.is_empty() {
         return Ok(());
     }
+    Err(Ended::error(
+        TASK_DROPPED,
+        format!("finished without {}", dropped_text(dropped)),
+    ))
+}
+
+/// "task `a`, `b` (dropped after a fault)".
+fn dropped_text<S: AsRef<str>>(dropped: &[S]) -> String {
     let names: Vec<String> = dropped
         .iter()
         .map(|d| format!("`{}`", d.as_ref()))
         .collect();
-    Err(Ended::error(
-        TASK_DROPPED,
-        format!(
-            "finished without task {} (dropped after a fault)",
-            names.join(", ")
-        ),
-    ))
+    format!("task {} (dropped after a fault)", names.join(", "))
 }
 
 #[cfg(test)]

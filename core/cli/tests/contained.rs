@@ -294,3 +294,74 @@ fn sigterm_to_sim_is_a_safe_stop_and_143() {
     assert_eq!(code(&o), 143, "{out}{err}");
     assert!(out.contains("failure:    stop requested"), "{out}");
 }
+
+#[test]
+fn sigterm_to_sim_robot_brakes_the_arm_to_rest_and_143() {
+    // Topics of its own, so that no other test's services are touched.
+    let dir = temp_dir("sigterm-robot");
+    let prefix = format!("sigrobot{}", std::process::id());
+    let configs = repo().join("configs");
+    let stack = std::fs::read_to_string(configs.join("stacks/proxy_tact.toml"))
+        .unwrap()
+        .replace("\"../", &format!("\"{}/", configs.display()))
+        .replace("topic = \"panda/", &format!("topic = \"{prefix}/"));
+    let path = dir.join("stack.toml");
+    std::fs::write(&path, stack).unwrap();
+    let o = signalled(
+        &[
+            "sim-robot",
+            "--stack",
+            path.to_str().unwrap(),
+            "--transport",
+            "iceoryx2",
+            "--seconds",
+            "60",
+        ],
+        "sim-robot:",
+        libc::SIGTERM,
+    );
+    let (out, err) = text(&o);
+    assert_eq!(code(&o), 143, "{out}{err}");
+    assert!(
+        out.contains("stopped by a signal, the arm braked to rest"),
+        "{out}{err}"
+    );
+}
+
+#[test]
+fn a_run_whose_plugin_wrote_into_what_it_was_lent_replays_bit_for_bit() {
+    // The recording holds what the sensors sent, not what a plugin scribbled
+    // over: replay reproduces every command, the fault and the drop included.
+    let dir = temp_dir("lent-replay");
+    let lib = hostile::build(&repo(), &dir, "write_lent");
+    let text_of_stack = hostile::paper_stack(
+        &repo(),
+        &plugin_dir(),
+        "",
+        &hostile::task(&lib, "drop_task", 300, "uses = [\"skin\"]\n"),
+    );
+    let stack = dir.join("write_lent.toml");
+    std::fs::write(&stack, text_of_stack).unwrap();
+    let file = dir.join("run.mcap");
+    let o = priostack(&[
+        "sim",
+        stack.to_str().unwrap(),
+        "--timeout",
+        "1",
+        "--record",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    // Dropped at cycle 300 and timed out at 1 s: exit 5 (timeout).
+    assert_eq!(code(&o), 5, "{out}{err}");
+    assert!(
+        err.contains("timeout after 1 s; task `stranger` (dropped after a fault)"),
+        "{err}"
+    );
+    let o = priostack(&["replay", file.to_str().unwrap()]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(out.contains("all commands bit-identical"), "{out}");
+}
