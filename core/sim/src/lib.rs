@@ -1,4 +1,4 @@
-//! priostack's built-in simulator: a kinematic, deterministic, seeded arm
+//! priostack's built-in simulator: a deterministic, seeded arm
 //! among compliant boxes, with a tactile skin and an elbow ring of ToF sensors
 //! (docs/ARCHITECTURE.md, "The simulator"). The arm is the stack's robot (any serial chain of a URDF: the
 //! Panda of the paper, the UR5 of `configs/robots/ur5.urdf`, ...); skin and ToF
@@ -15,8 +15,10 @@
 //! ToF zone casts `n×n` sub-rays against the boxes and the robot's own capsules
 //! and reports the nearest perpendicular distance plus Gaussian noise.
 //! Randomness comes from ChaCha8 streams seeded by [`SimConfig::seed`]: the
-//! same seed gives bit-identical frames. The robot is kinematic: obstacles never
-//! push it; they only deform (penetration stands for compliance).
+//! same seed gives bit-identical frames. Contacts push the arm back through a
+//! joint admittance (a contact torque `τ` adds `τ / b` to the commanded joint
+//! velocity, `b` = [`SimConfig::joint_damping`]; infinite: a kinematic arm that
+//! obstacles never push, only deform).
 
 pub mod layout;
 pub mod scene;
