@@ -19,7 +19,7 @@ of the Rust crate priostack links: examples/requirements.txt).
 """
 
 import argparse
-import ctypes
+import os
 import re
 import signal
 import sys
@@ -27,16 +27,22 @@ import time
 
 import iceoryx2 as iox2
 
-# The settings of every priostack iceoryx2 service (docs/PAYLOADS.md).
-PAYLOAD_TYPE_NAME = "u8"  # iox2.Slice[ctypes.c_uint8]: dynamic slice, element size 1
-PAYLOAD_ALIGNMENT = 8
-HISTORY_SIZE = 1
-SUBSCRIBER_MAX_BUFFER_SIZE = 16
-SUBSCRIBER_MAX_BORROWED_SAMPLES = 2
-MAX_PUBLISHERS = 4
-MAX_SUBSCRIBERS = 8
-# priostack does not set this one: it gets iceoryx2 0.10's default (20) when it
-# creates a service and does not check it when it opens one.
+# The settings of every priostack iceoryx2 service, shared with the driver
+# (docs/PAYLOADS.md, "iceoryx2 services").
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from driver import (  # noqa: E402
+    HISTORY_SIZE,
+    MAX_PUBLISHERS,
+    MAX_SUBSCRIBERS,
+    PAYLOAD_ALIGNMENT,
+    PAYLOAD_TYPE_NAME,
+    SUBSCRIBER_MAX_BORROWED_SAMPLES,
+    SUBSCRIBER_MAX_BUFFER_SIZE,
+    priostack_service,
+)
+
+# priostack does not set these two: it gets iceoryx2 0.10's defaults when it
+# creates a service and does not check them when it opens one.
 MAX_NODES = 20
 SAFE_OVERFLOW = True
 
@@ -44,14 +50,7 @@ SAFE_OVERFLOW = True
 def create_service(node, name):
     """Create (never open) the publish-subscribe service `name`."""
     return (
-        node.service_builder(iox2.ServiceName.new(name))
-        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
-        .payload_alignment(iox2.Alignment.new(PAYLOAD_ALIGNMENT))
-        .history_size(HISTORY_SIZE)
-        .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER_SIZE)
-        .subscriber_max_borrowed_samples(SUBSCRIBER_MAX_BORROWED_SAMPLES)
-        .max_publishers(MAX_PUBLISHERS)
-        .max_subscribers(MAX_SUBSCRIBERS)
+        priostack_service(node, name)
         .max_nodes(MAX_NODES)
         .enable_safe_overflow(SAFE_OVERFLOW)
         .create()

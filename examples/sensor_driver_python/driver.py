@@ -30,13 +30,30 @@ MSG_TACTILE = 3
 HEADER = struct.Struct("<4sHHIIQQ")  # magic, version, type, publisher, body_len, sequence, stamp_ns
 PREFIX = struct.Struct("<II")  # taxels, reserved
 
-# The settings of every priostack iceoryx2 service (must match to open it).
+# The settings of every priostack iceoryx2 service (docs/PAYLOADS.md,
+# "iceoryx2 services"; a service created with less is one priostack cannot open).
+PAYLOAD_TYPE_NAME = "u8"  # iox2.Slice[ctypes.c_uint8]: dynamic slice, element size 1
 PAYLOAD_ALIGNMENT = 8
 HISTORY_SIZE = 1
 SUBSCRIBER_MAX_BUFFER_SIZE = 16
 SUBSCRIBER_MAX_BORROWED_SAMPLES = 2
 MAX_PUBLISHERS = 4
 MAX_SUBSCRIBERS = 8
+
+
+def priostack_service(node, name):
+    """The builder of the publish-subscribe service `name` with priostack's
+    settings; finish it with `.open_or_create()` (or `.create()`)."""
+    return (
+        node.service_builder(iox2.ServiceName.new(name))
+        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
+        .payload_alignment(iox2.Alignment.new(PAYLOAD_ALIGNMENT))
+        .history_size(HISTORY_SIZE)
+        .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER_SIZE)
+        .subscriber_max_borrowed_samples(SUBSCRIBER_MAX_BORROWED_SAMPLES)
+        .max_publishers(MAX_PUBLISHERS)
+        .max_subscribers(MAX_SUBSCRIBERS)
+    )
 
 
 def tactile_message(raw, sequence, publisher):
@@ -60,17 +77,7 @@ def main() -> int:
 
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
     node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
-    service = (
-        node.service_builder(iox2.ServiceName.new(args.topic))
-        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
-        .payload_alignment(iox2.Alignment.new(PAYLOAD_ALIGNMENT))
-        .history_size(HISTORY_SIZE)
-        .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER_SIZE)
-        .subscriber_max_borrowed_samples(SUBSCRIBER_MAX_BORROWED_SAMPLES)
-        .max_publishers(MAX_PUBLISHERS)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .open_or_create()
-    )
+    service = priostack_service(node, args.topic).open_or_create()
     size = HEADER.size + PREFIX.size + 2 * args.taxels
     publisher = service.publisher_builder().initial_max_slice_len(size).create()
     # A new id per run tells subscribers the sequence starts again.

@@ -7,7 +7,7 @@ mod common;
 #[path = "../../../tests/hostile/mod.rs"]
 mod hostile;
 
-use common::{LOOPBACK_ANY_PORT, priostack, priostack_command, repo, text};
+use common::{LOOPBACK_ANY_PORT, priostack, priostack_command, repo, stack_variant, text};
 use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::Duration;
@@ -27,12 +27,24 @@ fn plugin_dir() -> PathBuf {
 
 /// The paper's stack plus the hostile plugin of `fault`, written into `dir`.
 fn stack_with(dir: &Path, fault: &str, plugins: &str, on_error: &str, after: u32) -> PathBuf {
+    stack_with_extra(dir, fault, plugins, on_error, after, "")
+}
+
+/// [`stack_with`], with `extra` lines in the hostile task's entry.
+fn stack_with_extra(
+    dir: &Path,
+    fault: &str,
+    plugins: &str,
+    on_error: &str,
+    after: u32,
+    extra: &str,
+) -> PathBuf {
     let lib = hostile::build(&repo(), dir, fault);
     let text = hostile::paper_stack(
         &repo(),
         &plugin_dir(),
         plugins,
-        &hostile::task(&lib, on_error, after, ""),
+        &hostile::task(&lib, on_error, after, extra),
     );
     let path = dir.join(format!("{fault}.toml"));
     std::fs::write(&path, text).unwrap();
@@ -300,13 +312,7 @@ fn sigterm_to_sim_robot_brakes_the_arm_to_rest_and_143() {
     // Topics of its own, so that no other test's services are touched.
     let dir = temp_dir("sigterm-robot");
     let prefix = format!("sigrobot{}", std::process::id());
-    let configs = repo().join("configs");
-    let stack = std::fs::read_to_string(configs.join("stacks/proxy_tact.toml"))
-        .unwrap()
-        .replace("\"../", &format!("\"{}/", configs.display()))
-        .replace("topic = \"panda/", &format!("topic = \"{prefix}/"));
-    let path = dir.join("stack.toml");
-    std::fs::write(&path, stack).unwrap();
+    let path = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
     let o = signalled(
         &[
             "sim-robot",
@@ -333,15 +339,14 @@ fn a_run_whose_plugin_wrote_into_what_it_was_lent_replays_bit_for_bit() {
     // The recording holds what the sensors sent, not what a plugin scribbled
     // over: replay reproduces every command, the fault and the drop included.
     let dir = temp_dir("lent-replay");
-    let lib = hostile::build(&repo(), &dir, "write_lent");
-    let text_of_stack = hostile::paper_stack(
-        &repo(),
-        &plugin_dir(),
+    let stack = stack_with_extra(
+        &dir,
+        "write_lent",
         "",
-        &hostile::task(&lib, "drop_task", 300, "uses = [\"skin\"]\n"),
+        "drop_task",
+        300,
+        "uses = [\"skin\"]\n",
     );
-    let stack = dir.join("write_lent.toml");
-    std::fs::write(&stack, text_of_stack).unwrap();
     let file = dir.join("run.mcap");
     let o = priostack(&[
         "sim",

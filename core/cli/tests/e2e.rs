@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 mod common;
 #[path = "../../../tests/hostile/mod.rs"]
 mod hostile;
-use common::{priostack_command as priostack, python, repo};
+use common::{priostack_command as priostack, python, repo, stack_variant};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("priostack-e2e-{}-{name}", std::process::id()));
@@ -42,43 +42,6 @@ fn free_port() -> u16 {
         .local_addr()
         .unwrap()
         .port()
-}
-
-/// A copy of a shipped stack with its topics and monitoring prefix moved under
-/// `prefix` (so parallel runs do not meet), every transport set to
-/// `transport`, and paths made absolute.
-fn stack_variant(dir: &Path, shipped: &str, prefix: &str, transport: &str) -> PathBuf {
-    let configs = repo().join("configs");
-    let text = std::fs::read_to_string(configs.join("stacks").join(shipped))
-        .unwrap()
-        .replace("topic = \"panda/", &format!("topic = \"{prefix}/panda/"))
-        .replace(
-            "key_prefix = \"priostack/panda\"",
-            &format!("key_prefix = \"{prefix}\""),
-        )
-        .replace(
-            "transport = \"iceoryx2\"",
-            &format!("transport = \"{transport}\""),
-        )
-        .replace("\"../", &format!("\"{}/", configs.display()))
-        // Margin for the shared 2-core CI VMs, which stall now and then for
-        // 100-300 ms (hypervisor steal: every process freezes, the clocks do
-        // not), which the shipped 50-250 ms age limits rightly turn into a
-        // safe stop. These tests are about the transports carrying a run, so
-        // every input here tolerates a 1 s stall; staleness itself is tested
-        // by injection in sim time (docs/SAFETY.md, row 8).
-        .replace("max_age_ms = 50.0 ", "max_age_ms = 1000.0 ")
-        .replace("max_age_ms = 200.0 ", "max_age_ms = 1000.0 ")
-        .replace("max_age_ms = 250.0 ", "max_age_ms = 1000.0 ")
-        // A short reach from start 1 and back (about 10 s) instead of the
-        // 195 s pick-and-place: the same tasks, sensors and transports.
-        .replace(
-            "scenes/pick_place.toml#waypoint",
-            "scenes/short_reach.toml#waypoint",
-        );
-    let path = dir.join(shipped);
-    std::fs::write(&path, text).unwrap();
-    path
 }
 
 /// A child whose output is drained by a thread (so full pipes never block it).
@@ -146,21 +109,30 @@ fn text(o: &Output) -> String {
     )
 }
 
-/// A reach from start 1 and back to completion (the paper's stack on a short
-/// waypoint file), sim-robot and run as two processes, sensors and commands
-/// on `transport`, monitoring over zenoh with the Python client subscribed.
-fn reach_and_back(transport: &str) {
-    let py = python();
-    let dir = temp_dir(transport);
-    let prefix = format!("e2e{}{transport}", std::process::id());
-    let stack = stack_variant(&dir, "proxy_tact.toml", &prefix, transport);
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let summary = dir.join("run.json");
+/// The three processes of an end-to-end run: `priostack run` listening on
+/// `endpoint` (its JSON summary to `summary`), `sim-robot` on `transport`
+/// with `robot_args` (both at SCHED_FIFO 20 where allowed), and the Python
+/// monitoring client subscribed for `client_timeout` seconds (its summary
+/// to `client_summary`).
+struct Rig {
+    run: Running,
+    robot: Running,
+    client: Running,
+}
 
-    // The controller listens; the simulated robot and the clients connect.
+#[allow(clippy::too_many_arguments)]
+fn rig(
+    stack: &Path,
+    prefix: &str,
+    endpoint: &str,
+    summary: &Path,
+    transport: &str,
+    robot_args: &[&str],
+    client_summary: &Path,
+    client_timeout: &str,
+) -> Rig {
     let mut run = priostack();
-    run.args(["run", stack.to_str().unwrap(), "--listen", &endpoint])
+    run.args(["run", stack.to_str().unwrap(), "--listen", endpoint])
         .args([
             "--json",
             summary.to_str().unwrap(),
@@ -178,33 +150,46 @@ fn reach_and_back(transport: &str) {
             "--start",
             "1",
         ])
-        .args([
-            "--transport",
-            transport,
-            "--exit-after-idle",
-            "3",
-            "--seconds",
-            "120",
-        ])
+        .args(["--transport", transport])
+        .args(robot_args)
         .args(rt_args("20"));
     if transport == "zenoh" {
-        robot.args(["--connect", &endpoint]);
+        robot.args(["--connect", endpoint]);
     }
     let robot = start(robot, "sim-robot");
-    let client_summary = dir.join("client.json");
-    let mut client = Command::new(&py);
+    let mut client = Command::new(python());
     client
         .arg(repo().join("examples/monitor_python/monitor.py"))
-        .args([
-            "--connect",
-            &endpoint,
-            "--prefix",
-            &prefix,
-            "--timeout",
-            "20",
-        ])
+        .args(["--connect", endpoint, "--prefix", prefix])
+        .args(["--timeout", client_timeout])
         .args(["--summary", client_summary.to_str().unwrap()]);
     let client = start(client, "monitor.py");
+    Rig { run, robot, client }
+}
+
+/// A reach from start 1 and back to completion (the paper's stack on a short
+/// waypoint file), sim-robot and run as two processes, sensors and commands
+/// on `transport`, monitoring over zenoh with the Python client subscribed.
+fn reach_and_back(transport: &str) {
+    let dir = temp_dir(transport);
+    let prefix = format!("e2e{}{transport}", std::process::id());
+    let stack = stack_variant(&dir, "proxy_tact.toml", &prefix, transport);
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let summary = dir.join("run.json");
+
+    // The controller listens; the simulated robot and the clients connect.
+    let client_summary = dir.join("client.json");
+    let Rig { run, robot, client } = rig(
+        &stack,
+        &prefix,
+        &endpoint,
+        &summary,
+        transport,
+        &["--exit-after-idle", "3", "--seconds", "120"],
+        &client_summary,
+        "20",
+    );
 
     let run = run.finish(Duration::from_secs(120));
     let robot = robot.finish(Duration::from_secs(60));
@@ -276,7 +261,6 @@ fn reach_over_zenoh() {
 fn an_isolated_plugin_segfaulting_mid_motion_brakes_the_robot_within_limits() {
     use priostack_engine::compose::franka_panda_limits;
     use priostack_engine::wire::COMMAND_FLAG_STOPPING;
-    let py = python();
     let dir = temp_dir("segv");
     let prefix = format!("e2e{}segv", std::process::id());
     let stack = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
@@ -297,50 +281,24 @@ fn an_isolated_plugin_segfaulting_mid_motion_brakes_the_robot_within_limits() {
     let summary = dir.join("run.json");
     let log = dir.join("commands.csv");
 
-    let mut run = priostack();
-    run.args(["run", stack.to_str().unwrap(), "--listen", &endpoint])
-        .args([
-            "--json",
-            summary.to_str().unwrap(),
-            "--startup-timeout",
-            "30",
-        ])
-        .args(rt_args("20"));
-    let run = start(run, "run");
-    let mut robot = priostack();
-    robot
-        .args([
-            "sim-robot",
-            "--stack",
-            stack.to_str().unwrap(),
-            "--start",
-            "1",
-        ])
-        .args([
-            "--transport",
-            "iceoryx2",
+    let client_summary = dir.join("client.json");
+    let Rig { run, robot, client } = rig(
+        &stack,
+        &prefix,
+        &endpoint,
+        &summary,
+        "iceoryx2",
+        &[
             "--exit-after-idle",
             "2",
             "--seconds",
             "60",
-        ])
-        .args(["--command-log", log.to_str().unwrap()])
-        .args(rt_args("20"));
-    let robot = start(robot, "sim-robot");
-    let client_summary = dir.join("client.json");
-    let mut client = Command::new(&py);
-    client
-        .arg(repo().join("examples/monitor_python/monitor.py"))
-        .args([
-            "--connect",
-            &endpoint,
-            "--prefix",
-            &prefix,
-            "--timeout",
-            "5",
-        ])
-        .args(["--summary", client_summary.to_str().unwrap()]);
-    let client = start(client, "monitor.py");
+            "--command-log",
+            log.to_str().unwrap(),
+        ],
+        &client_summary,
+        "5",
+    );
 
     let run = run.finish(Duration::from_secs(90));
     let robot = robot.finish(Duration::from_secs(60));

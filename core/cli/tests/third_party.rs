@@ -11,20 +11,22 @@ use std::process::{Command, Stdio};
 use std::time::Instant;
 
 mod common;
-use common::{priostack, python, repo, text};
+use common::{priostack, python, repo, stack_variant, text};
 
 fn script() -> PathBuf {
     repo().join("examples/sensor_driver_python/create_services_first.py")
 }
 
 #[test]
-fn the_scripts_settings_are_the_transports() {
-    let text = std::fs::read_to_string(script()).unwrap();
+fn the_python_settings_are_the_transports() {
+    // The driver holds them; create_services_first.py imports them.
+    let text =
+        std::fs::read_to_string(repo().join("examples/sensor_driver_python/driver.py")).unwrap();
     let value = |name: &str| -> usize {
         let line = text
             .lines()
             .find(|l| l.starts_with(&format!("{name} = ")))
-            .unwrap_or_else(|| panic!("{name} in the script"));
+            .unwrap_or_else(|| panic!("{name} in driver.py"));
         line.split('=')
             .nth(1)
             .unwrap()
@@ -54,19 +56,21 @@ fn services_a_python_process_created_first_with_the_documented_settings_are_open
     let prefix = format!("third{}", std::process::id());
     let dir = std::env::temp_dir().join(format!("priostack-{prefix}"));
     std::fs::create_dir_all(&dir).unwrap();
-    let configs = repo().join("configs");
-    let stack = std::fs::read_to_string(configs.join("stacks/proxy_tact.toml"))
-        .unwrap()
-        .replace("\"../", &format!("\"{}/", configs.display()))
-        .replace("topic = \"panda/", &format!("topic = \"{prefix}/"))
-        .replace("enabled = true", "enabled = false");
-    let stack_path = dir.join("stack.toml");
-    std::fs::write(&stack_path, stack).unwrap();
+    // Monitoring off: this test is about the iceoryx2 services only.
+    let stack_path = stack_variant(&dir, "proxy_tact.toml", &prefix, "iceoryx2");
+    let stack = std::fs::read_to_string(&stack_path).unwrap();
+    std::fs::write(
+        &stack_path,
+        stack.replace("enabled = true", "enabled = false"),
+    )
+    .unwrap();
 
     let mut creator = Command::new(python());
     creator.arg(script());
     for topic in ["joint_state", "skin", "tof", "command"] {
-        creator.arg("--service").arg(format!("{prefix}/{topic}"));
+        creator
+            .arg("--service")
+            .arg(format!("{prefix}/panda/{topic}"));
     }
     let mut creator = creator
         .arg("--seconds")
@@ -99,7 +103,7 @@ fn services_a_python_process_created_first_with_the_documented_settings_are_open
     assert!(out.contains("running"), "{out}{err}");
     assert!(
         err.contains(&format!(
-            "no joint state on `{prefix}/joint_state` within 2"
+            "no joint state on `{prefix}/panda/joint_state` within 2"
         )),
         "{out}{err}"
     );

@@ -73,3 +73,40 @@ pub fn python() -> PathBuf {
     );
     PathBuf::from(String::from_utf8(o.stdout).unwrap().trim())
 }
+
+/// A copy of a shipped stack with its topics and monitoring prefix moved under
+/// `prefix` (so parallel runs do not meet), every transport set to
+/// `transport`, and paths made absolute.
+pub fn stack_variant(dir: &Path, shipped: &str, prefix: &str, transport: &str) -> PathBuf {
+    let configs = repo().join("configs");
+    let text = std::fs::read_to_string(configs.join("stacks").join(shipped))
+        .unwrap()
+        .replace("topic = \"panda/", &format!("topic = \"{prefix}/panda/"))
+        .replace(
+            "key_prefix = \"priostack/panda\"",
+            &format!("key_prefix = \"{prefix}\""),
+        )
+        .replace(
+            "transport = \"iceoryx2\"",
+            &format!("transport = \"{transport}\""),
+        )
+        .replace("\"../", &format!("\"{}/", configs.display()))
+        // Margin for the shared 2-core CI VMs, which stall now and then for
+        // 100-300 ms (hypervisor steal: every process freezes, the clocks do
+        // not), which the shipped 50-250 ms age limits rightly turn into a
+        // safe stop. These tests are about the transports carrying a run, so
+        // every input here tolerates a 1 s stall; staleness itself is tested
+        // by injection in sim time (docs/SAFETY.md, row 8).
+        .replace("max_age_ms = 50.0 ", "max_age_ms = 1000.0 ")
+        .replace("max_age_ms = 200.0 ", "max_age_ms = 1000.0 ")
+        .replace("max_age_ms = 250.0 ", "max_age_ms = 1000.0 ")
+        // A short reach from start 1 and back (about 10 s) instead of the
+        // 195 s pick-and-place: the same tasks, sensors and transports.
+        .replace(
+            "scenes/pick_place.toml#waypoint",
+            "scenes/short_reach.toml#waypoint",
+        );
+    let path = dir.join(shipped);
+    std::fs::write(&path, text).unwrap();
+    path
+}
