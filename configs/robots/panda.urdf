@@ -1,9 +1,12 @@
 <?xml version="1.0"?>
-<!-- Franka Emika Panda, kinematic + coarse collision model.
+<!-- Franka Emika Panda: kinematics, Franka's collision meshes, coarse visuals.
      Joint origins: Franka's published modified-DH table (a, d, alpha), converted as
      xyz = (a, -d sin(alpha), d cos(alpha)), rpy = (alpha, 0, 0), axis z.
-     Link frames are the DH frames. Collision: capsules (axis = collision frame z,
-     length between sphere centres). Limits: Franka datasheet. No inertials. -->
+     Link frames are the DH frames, which are franka_description's link frames, so
+     franka_description's collision meshes (shipped in franka_description/, Apache-2.0,
+     see its LICENSE) are used as they are. package://franka_description/ is found
+     next to this file (the URDF's directory is on the mesh search path; README,
+     "Robots"). Visuals: cylinders. Limits: Franka datasheet. No inertials. -->
 <robot name="panda">
   <link name="panda_link0">
     <visual>
@@ -11,8 +14,7 @@
       <geometry><cylinder radius="0.06" length="0.03"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-0.075 0 0.06" rpy="0 1.5707963267948966 0"/>
-      <geometry><capsule radius="0.06" length="0.03"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link0.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link1">
@@ -21,8 +23,7 @@
       <geometry><cylinder radius="0.06" length="0.283"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.1915" rpy="0 0 0"/>
-      <geometry><capsule radius="0.06" length="0.283"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link1.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link2">
@@ -31,8 +32,7 @@
       <geometry><cylinder radius="0.06" length="0.12"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><capsule radius="0.06" length="0.12"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link2.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link3">
@@ -41,8 +41,7 @@
       <geometry><cylinder radius="0.06" length="0.15"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.145" rpy="0 0 0"/>
-      <geometry><capsule radius="0.06" length="0.15"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link3.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link4">
@@ -51,8 +50,7 @@
       <geometry><cylinder radius="0.06" length="0.12"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><capsule radius="0.06" length="0.12"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link4.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link5">
@@ -60,17 +58,12 @@
       <origin xyz="0 0 -0.26" rpy="0 0 0"/>
       <geometry><cylinder radius="0.06" length="0.1"/></geometry>
     </visual>
-    <collision>
-      <origin xyz="0 0 -0.26" rpy="0 0 0"/>
-      <geometry><capsule radius="0.06" length="0.1"/></geometry>
-    </collision>
     <visual>
       <origin xyz="0 0.08 -0.13" rpy="0 0 0"/>
       <geometry><cylinder radius="0.025" length="0.14"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0.08 -0.13" rpy="0 0 0"/>
-      <geometry><capsule radius="0.025" length="0.14"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link5.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link6">
@@ -79,8 +72,7 @@
       <geometry><cylinder radius="0.05" length="0.08"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.03" rpy="0 0 0"/>
-      <geometry><capsule radius="0.05" length="0.08"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link6.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link7">
@@ -88,17 +80,12 @@
       <origin xyz="0 0 0.01" rpy="0 0 0"/>
       <geometry><cylinder radius="0.04" length="0.14"/></geometry>
     </visual>
-    <collision>
-      <origin xyz="0 0 0.01" rpy="0 0 0"/>
-      <geometry><capsule radius="0.04" length="0.14"/></geometry>
-    </collision>
     <visual>
       <origin xyz="0.06 0 0.082" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.03" length="0.01"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0.06 0 0.082" rpy="0 1.5707963267948966 0"/>
-      <geometry><capsule radius="0.03" length="0.01"/></geometry>
+      <geometry><mesh filename="package://franka_description/meshes/collision/link7.stl"/></geometry>
     </collision>
   </link>
   <link name="panda_link8">
@@ -162,14 +149,15 @@
       <origin xyz="0 0 0.04" rpy="1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.04" length="0.1"/></geometry>
     </visual>
-    <collision>
-      <origin xyz="0 0 0.04" rpy="1.5707963267948966 0 0"/>
-      <geometry><capsule radius="0.04" length="0.1"/></geometry>
-    </collision>
     <visual>
       <origin xyz="0 0 0.1" rpy="1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.02" length="0.1"/></geometry>
     </visual>
+    <collision>
+      <geometry><mesh filename="package://franka_description/meshes/collision/hand.stl"/></geometry>
+    </collision>
+    <!-- The fingers hang off the chain on prismatic joints, so they are not part of
+         the model: this capsule stands for both, at their open position. -->
     <collision>
       <origin xyz="0 0 0.1" rpy="1.5707963267948966 0 0"/>
       <geometry><capsule radius="0.02" length="0.1"/></geometry>

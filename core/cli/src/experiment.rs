@@ -88,6 +88,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                     timeout: args.timeout,
                     record_every: if rep == 1 { 10 } else { 0 },
                     joint_damping: args.joint_damping,
+                    plant_body: None,
                 });
             }
         }

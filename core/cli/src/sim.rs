@@ -134,6 +134,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         timeout: args.timeout,
         record_every: 10,
         joint_damping: t.world.joint_damping,
+        plant_body: None,
     };
     let stop = StopHandle::default();
     crate::signals::stop_on_signals(stop.clone())?;

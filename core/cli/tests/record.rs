@@ -199,15 +199,15 @@ fn proxy_tact_recording_is_valid_mcap_and_replays_bit_exactly() {
 
 #[test]
 fn tactile_contacts_are_recorded_and_replayed() {
-    // Start 3 of tact.toml reaches its first skin contact at about 22.8 s and
-    // the contact task acts from about 24.5 s.
+    // Start 2 of tact.toml reaches its first skin contact at about 48.1 s and
+    // the contact task acts from about 48.8 s.
     let file = scratch("tact.mcap");
-    record("configs/stacks/tact.toml", "3", "26", &file);
+    record("configs/stacks/tact.toml", "2", "50", &file);
     let msgs = messages(&file);
     let skin = &msgs["/priostack/input/skin"];
     // The skin publishes at 20 Hz.
     assert!(
-        (500..=540).contains(&skin.len()),
+        (980..=1020).contains(&skin.len()),
         "{} skin frames",
         skin.len()
     );
@@ -224,7 +224,7 @@ fn tactile_contacts_are_recorded_and_replayed() {
     let o = priostack(&["replay", file.to_str().unwrap()]);
     assert!(o.status.success(), "{}", out(&o));
     assert!(
-        out(&o).contains("26000 cycles, all commands bit-identical"),
+        out(&o).contains("50000 cycles, all commands bit-identical"),
         "{}",
         out(&o)
     );
@@ -248,6 +248,6 @@ fn tactile_contacts_are_recorded_and_replayed() {
         .and_then(|r| r.split(' ').next())
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("{text}"));
-    assert!(t > 22.0 && t < 26.0, "{text}");
+    assert!(t > 47.0 && t < 50.0, "{text}");
     std::fs::remove_file(&file).unwrap();
 }

@@ -244,6 +244,10 @@ fn skin(c: &mut Criterion) {
 
 fn tof(c: &mut Criterion) {
     let model = model();
+    // The Panda's collision meshes (convex hulls), as the runtime uses them.
+    let body = model
+        .body(&priostack_robot::MeshSearch::default())
+        .expect("panda collision meshes");
     let mut kin = Kinematics::new(&model);
     kin.update(&model, &Q);
     let link = |name: &str| model.link_index(name);
@@ -264,7 +268,7 @@ fn tof(c: &mut Criterion) {
             status: &st,
         };
         let found = ex
-            .process(frame, kin.frames(), model.capsules(), &mut out)
+            .process(frame, kin.frames(), &body, &mut out)
             .expect("tof frame");
         assert!(found >= rings, "{found} obstacles from {rings} rings");
         clouds.push(ex.points().to_vec());
@@ -278,7 +282,7 @@ fn tof(c: &mut Criterion) {
             &rings,
             |b, _| {
                 b.iter(|| {
-                    ex.process(black_box(frame), kin.frames(), model.capsules(), &mut out)
+                    ex.process(black_box(frame), kin.frames(), &body, &mut out)
                         .expect("tof frame")
                 })
             },

@@ -9,7 +9,7 @@ use crate::{
 };
 use nalgebra::{Isometry3, Vector3};
 use priostack_alloc_count::counted;
-use priostack_geometry::Capsule;
+use priostack_geometry::{Body, Capsule, ConvexHull};
 
 #[test]
 fn process_does_not_allocate() {
@@ -43,12 +43,23 @@ fn process_does_not_allocate() {
         .map(|k| 300 + (k as u16 % 7) * 100)
         .collect();
     let status = vec![TOF_STATUS_VALID; tof.total_zones()];
-    let capsules = vec![Capsule {
-        link: 3,
-        a: Vector3::new(0.0, 0.0, 0.0),
-        b: Vector3::new(0.0, 0.0, 0.3),
-        radius: 0.06,
-    }];
+    // A capsule and a convex piece, so both self-filter paths run.
+    let body = Body {
+        capsules: vec![Capsule {
+            link: 3,
+            a: Vector3::new(0.0, 0.0, 0.0),
+            b: Vector3::new(0.0, 0.0, 0.3),
+            radius: 0.06,
+        }],
+        hulls: vec![
+            ConvexHull::from_box(
+                2,
+                Vector3::new(0.1, 0.1, 0.3),
+                &Isometry3::translation(0.0, 0.0, 0.4),
+            )
+            .unwrap(),
+        ],
+    };
 
     // The counter sees this thread's allocations.
     let ((), probe) = counted(|| drop(std::hint::black_box(vec![1u8; 16])));
@@ -67,7 +78,7 @@ fn process_does_not_allocate() {
                         status: &status,
                     },
                     &frames,
-                    &capsules,
+                    &body,
                     &mut o_out,
                 )
                 .unwrap();

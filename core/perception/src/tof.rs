@@ -3,8 +3,9 @@
 //! Per frame: every zone with a valid status and a distance within the
 //! sensor's range becomes a point (zone geometry in [`zone_point`]); points
 //! farther than `d̄` (Euclidean, from the sensor origin) are dropped, then
-//! points on the robot's own body (inside any link capsule inflated by
-//! `self_filter_margin`); the rest is clustered with [`Dbscan`]. Each cluster
+//! points on the robot's own body (within `self_filter_margin` of any piece
+//! of its collision geometry, a [`Body`]: the convex hulls of its collision
+//! meshes and boxes, and its capsules); the rest is clustered with [`Dbscan`]. Each cluster
 //! gives an obstacle: centroid `x_o`, the position `x_p` of the sensor closest
 //! to it among all sensors, and `d = x_o − x_p`. Noise points are ignored.
 
@@ -12,7 +13,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use priostack_abi::PsObstacle;
 
 use crate::{PerceptionError, TofCalibration, TofFrameRef, dbscan::Dbscan, tof_status_is_valid};
-use priostack_geometry::Capsule;
+use priostack_geometry::Body;
 pub use priostack_geometry::segment_distance_squared;
 
 /// Angle (radians) of zone row/column `k` from the sensor axis:
@@ -49,7 +50,8 @@ pub struct TofParams {
     pub eps: f64,
     /// DBSCAN core-point count, the point itself included.
     pub min_points: usize,
-    /// Capsule inflation for the self filter, m (finite, ≥ 0).
+    /// Self filter: a point within this distance of the robot's collision
+    /// geometry is the robot's, m (finite, ≥ 0).
     pub self_filter_margin: f64,
 }
 
@@ -103,7 +105,6 @@ pub struct ObstacleExtractor {
     links_needed: usize,
     sensor_position: Vec<Point3<f64>>,
     points: Vec<Point3<f64>>,
-    keep: Vec<bool>,
     labels: Vec<i32>,
     dbscan: Dbscan,
     sum: Vec<Vector3<f64>>,
@@ -141,7 +142,6 @@ impl ObstacleExtractor {
             sensors,
             unit,
             points: Vec::with_capacity(total),
-            keep: vec![true; total],
             labels: vec![0; total],
             dbscan: Dbscan::new(total),
             sum: vec![Vector3::zeros(); total],
@@ -183,13 +183,13 @@ impl ObstacleExtractor {
 
     /// Extracts the obstacles of `frame` into `out` (cleared first; never
     /// grown) and returns their number, in cluster order (by lowest point
-    /// index). `link_frames[l]` is base ← link `l`; `capsules` are the robot's
-    /// collision capsules for the self filter.
+    /// index). `link_frames[l]` is base ← link `l`; `body` is the robot's
+    /// collision geometry for the self filter.
     pub fn process(
         &mut self,
         frame: TofFrameRef<'_>,
         link_frames: &[Isometry3<f64>],
-        capsules: &[Capsule],
+        body: &Body,
         out: &mut Vec<PsObstacle>,
     ) -> Result<usize, PerceptionError> {
         self.params.check()?;
@@ -213,10 +213,10 @@ impl ObstacleExtractor {
                 frames: link_frames.len(),
             });
         }
-        if let Some(c) = capsules.iter().find(|c| c.link >= link_frames.len()) {
+        if body.links_needed() > link_frames.len() {
             return Err(PerceptionError::MissingLinkFrame {
-                what: "capsule",
-                link: c.link,
+                what: "collision geometry",
+                link: body.links_needed() - 1,
                 frames: link_frames.len(),
             });
         }
@@ -254,25 +254,12 @@ impl ObstacleExtractor {
             }
         }
 
-        let m = self.points.len();
-        let keep = &mut self.keep[..m];
-        keep.fill(true);
-        for c in capsules {
-            let r = c.radius + self.params.self_filter_margin;
-            if r.is_nan() || r < 0.0 {
-                continue;
-            }
-            let (a, b) = c.segment_in(&link_frames[c.link]);
-            for (k, p) in self.points.iter().enumerate() {
-                if keep[k] && segment_distance_squared(p, &a, &b) <= r * r {
-                    keep[k] = false;
-                }
-            }
-        }
+        let margin = self.params.self_filter_margin;
         let mut w = 0;
-        for (k, &kept) in keep.iter().enumerate() {
-            if kept {
-                self.points[w] = self.points[k];
+        for k in 0..self.points.len() {
+            let p = self.points[k];
+            if !body.within(link_frames, &p, margin) {
+                self.points[w] = p;
                 w += 1;
             }
         }

@@ -3,6 +3,7 @@ use crate::test_support;
 use crate::{TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TOF_STATUS_VALID_LARGE_PULSE};
 use nalgebra::{Translation3, UnitQuaternion};
 use parry3d_f64::query::PointQuery;
+use priostack_geometry::{Capsule, ConvexHull};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -81,7 +82,7 @@ fn wall_through_the_pipeline() {
                 status: &s,
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut out,
         )
         .unwrap();
@@ -127,7 +128,7 @@ fn obstacle_centroid_nearest_sensor_and_distance() {
                 status: &s,
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut out,
         )
         .unwrap();
@@ -176,7 +177,7 @@ fn max_distance_and_range_filters() {
             status: &s,
         },
         &frames(),
-        &[],
+        &Body::default(),
         &mut out,
     )
     .unwrap();
@@ -196,7 +197,7 @@ fn max_distance_and_range_filters() {
                 status: &s
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut out
         ),
         Ok(1)
@@ -229,7 +230,7 @@ fn self_filter_removes_points_inside_capsules() {
                 status: &s
             },
             &frames(),
-            &caps,
+            &Body::from_capsules(caps.to_vec()),
             &mut out
         ),
         Ok(1)
@@ -243,7 +244,7 @@ fn self_filter_removes_points_inside_capsules() {
                 status: &s
             },
             &frames(),
-            &caps,
+            &Body::from_capsules(caps.to_vec()),
             &mut out
         ),
         Ok(0)
@@ -261,15 +262,91 @@ fn self_filter_removes_points_inside_capsules() {
                 status: &s
             },
             &frames(),
-            &bad,
+            &Body::from_capsules(bad.to_vec()),
             &mut out
         ),
         Err(PerceptionError::MissingLinkFrame {
-            what: "capsule",
+            what: "collision geometry",
             link: 9,
             frames: 4
         })
     );
+}
+
+#[test]
+fn self_filter_with_convex_pieces_drops_the_points_on_the_body_and_keeps_the_far_ones() {
+    let c = calib();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let all_params = params(10.0, 1, 0.0);
+    for round in 0..20 {
+        // Random distances, so the points spread over a few metres.
+        let (mut d, mut s) = empty();
+        for z in 0..80 {
+            d[z] = rng.random_range(200..2500);
+            s[z] = TOF_STATUS_VALID;
+        }
+        let frame = TofFrameRef {
+            distance_mm: &d,
+            status: &s,
+        };
+        // Two boxes among the points, on link 3 and on link 0.
+        let body = Body {
+            capsules: Vec::new(),
+            hulls: vec![
+                ConvexHull::from_box(
+                    3,
+                    Vector3::new(
+                        rng.random_range(0.1..0.4),
+                        rng.random_range(0.1..0.4),
+                        rng.random_range(0.1..0.6),
+                    ),
+                    &Isometry3::translation(0.0, 0.0, rng.random_range(0.3..1.2)),
+                )
+                .unwrap(),
+                ConvexHull::from_box(
+                    0,
+                    Vector3::new(0.3, 0.2, 0.4),
+                    &Isometry3::new(Vector3::new(0.0, 0.4, 1.8), Vector3::new(0.3, 0.0, 0.2)),
+                )
+                .unwrap(),
+            ],
+        };
+        let margin = rng.random_range(0.0..0.1);
+        let mut out = Vec::with_capacity(80);
+        let mut every = ObstacleExtractor::new(&c, all_params);
+        every
+            .process(frame, &frames(), &Body::default(), &mut out)
+            .unwrap();
+        let mut filtered = ObstacleExtractor::new(&c, params(10.0, 1, margin));
+        filtered.process(frame, &frames(), &body, &mut out).unwrap();
+        let f = frames();
+        let truth: Vec<(Point3<f64>, f64)> = every
+            .points()
+            .iter()
+            .map(|p| {
+                let d = body
+                    .hulls
+                    .iter()
+                    .map(|h| h.shape().distance_to_point(&f[h.link], p, true))
+                    .fold(f64::INFINITY, f64::min);
+                (*p, d)
+            })
+            .collect();
+        assert!(
+            truth.iter().any(|(_, d)| *d <= margin) && truth.iter().any(|(_, d)| *d > margin),
+            "round {round}: the body must take some points and leave some"
+        );
+        // Within the margin: dropped; beyond a box's grown corners (√3·margin): kept.
+        let kept = filtered.points();
+        for (p, d) in &truth {
+            if *d <= margin - 1e-12 {
+                assert!(!kept.contains(p), "round {round}: {p} at {d} kept");
+            }
+            if *d > 3f64.sqrt() * margin + 1e-12 {
+                assert!(kept.contains(p), "round {round}: {p} at {d} dropped");
+            }
+        }
+    }
 }
 
 #[test]
@@ -315,7 +392,7 @@ fn input_errors_and_capacity() {
                 status: &s
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut out
         ),
         Err(PerceptionError::FrameLength {
@@ -331,7 +408,7 @@ fn input_errors_and_capacity() {
                 status: &s[..1]
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut out
         ),
         Err(PerceptionError::FrameLength {
@@ -347,7 +424,7 @@ fn input_errors_and_capacity() {
                 status: &s
             },
             &frames()[..3],
-            &[],
+            &Body::default(),
             &mut out
         ),
         Err(PerceptionError::MissingLinkFrame {
@@ -364,7 +441,7 @@ fn input_errors_and_capacity() {
                 status: &s
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut small
         ),
         Err(PerceptionError::OutputCapacity { needed: 80, .. })
@@ -383,7 +460,7 @@ fn input_errors_and_capacity() {
                 status: &s
             },
             &frames(),
-            &[],
+            &Body::default(),
             &mut out
         ),
         Err(PerceptionError::InvalidParam { name: "eps", .. })
@@ -418,7 +495,7 @@ fn input_errors_and_capacity() {
                     status: &s,
                 },
                 &frames(),
-                &[],
+                &Body::default(),
                 &mut out,
             )
             .unwrap();

@@ -6,10 +6,14 @@
 //! per-cycle workspace: [`Kinematics::update`] computes every link frame once per cycle and the
 //! Jacobian/capsule queries then read those frames; none of them allocate.
 //!
+//! Collision geometry: primitives are read with the URDF; meshes only when
+//! [`RobotModel::body`] asks for them (module `meshes`).
+//!
 //! Link indices (`RobotModel::link_names`) are used everywhere (frames, capsules, the ABI).
 //! Index 0 is the base; the base→tip path comes first in order, then the links hanging off the
 //! path through fixed joints only (breadth first), so a link's parent always has a smaller index.
 
+mod meshes;
 mod model;
 
 #[cfg(test)]
@@ -21,7 +25,8 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use model::guard_xml;
 pub use model::{JointKind, JointLimits, RobotError, RobotModel, URDF_MAX_BYTES};
 
-pub use priostack_geometry::Capsule;
+pub use meshes::{MESH_MAX_BYTES, MeshRef, MeshSearch, mesh_vertices};
+pub use priostack_geometry::{Body, Capsule, ConvexHull, HullError};
 
 /// Per-cycle kinematics workspace of one [`RobotModel`]; all buffers are sized in [`Kinematics::new`].
 #[derive(Clone, Debug)]

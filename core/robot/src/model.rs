@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::Capsule;
+use crate::meshes::MeshRef;
+use priostack_geometry::ConvexHull;
 
 /// Kind of a movable joint of the chain.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -134,6 +136,13 @@ pub struct RobotModel {
     pub(super) links: Vec<LinkSpec>,
     pub(super) tip: usize,
     pub(super) capsules: Vec<Capsule>,
+    /// Convex pieces of the URDF's `<box>` collisions.
+    pub(super) boxes: Vec<ConvexHull>,
+    /// The URDF's `<mesh>` collisions, read by [`RobotModel::body`].
+    pub(super) meshes: Vec<MeshRef>,
+    pub(super) urdf_dir: Option<PathBuf>,
+    /// The file, or `<string>`, for messages.
+    pub(super) source: String,
 }
 
 const STRING_SOURCE: &str = "<string>";
@@ -157,7 +166,15 @@ impl RobotModel {
             path: path.to_path_buf(),
             source,
         })?;
-        build(&xml, &path.display().to_string(), base, tip)
+        let mut model = build(&xml, &path.display().to_string(), base, tip)?;
+        model.urdf_dir = path.parent().map(|d| {
+            if d.as_os_str().is_empty() {
+                PathBuf::from(".")
+            } else {
+                d.to_path_buf()
+            }
+        });
+        Ok(model)
     }
 
     /// Parses URDF text and extracts the chain from link `base` to link `tip`.
@@ -218,7 +235,8 @@ impl RobotModel {
 
     /// Collision capsules of all model links: URDF `capsule` and `cylinder` collision
     /// geometry (a cylinder becomes the capsule of the same radius and axis segment), and
-    /// `sphere` (a zero-length capsule). Boxes and meshes are ignored.
+    /// `sphere` (a zero-length capsule). Boxes and meshes are convex pieces of
+    /// [`RobotModel::body`].
     pub fn capsules(&self) -> &[Capsule] {
         &self.capsules
     }
@@ -583,7 +601,7 @@ fn build(xml: &str, src: &str, base: &str, tip: &str) -> Result<RobotModel, Robo
         });
     }
 
-    let mut capsules = Vec::new();
+    let (mut capsules, mut boxes, mut meshes) = (Vec::new(), Vec::new(), Vec::new());
     for (mi, &u) in included.iter().enumerate() {
         let link = &robot.links[u];
         for (ci, col) in link.collision.iter().enumerate() {
@@ -593,21 +611,45 @@ fn build(xml: &str, src: &str, base: &str, tip: &str) -> Result<RobotModel, Robo
                 index: ci,
                 reason,
             };
-            let (radius, length) = match col.geometry {
+            if !pose_is_finite(&col.origin) {
+                return Err(bad("origin xyz/rpy is not finite".into()));
+            }
+            let t = pose_to_isometry(&col.origin);
+            let (radius, length) = match &col.geometry {
                 urdf_rs::Geometry::Capsule { radius, length }
-                | urdf_rs::Geometry::Cylinder { radius, length } => (radius, length),
-                urdf_rs::Geometry::Sphere { radius } => (radius, 0.0),
-                urdf_rs::Geometry::Box { .. } | urdf_rs::Geometry::Mesh { .. } => continue,
+                | urdf_rs::Geometry::Cylinder { radius, length } => (*radius, *length),
+                urdf_rs::Geometry::Sphere { radius } => (*radius, 0.0),
+                urdf_rs::Geometry::Box { size } => {
+                    let half = Vector3::from(size.0) / 2.0;
+                    if !half.iter().all(|h| h.is_finite() && *h > 0.0) {
+                        return Err(bad(format!("box size {:?} must be finite and > 0", size.0)));
+                    }
+                    boxes.push(ConvexHull::from_box(mi, half, &t).map_err(|e| bad(e.to_string()))?);
+                    continue;
+                }
+                urdf_rs::Geometry::Mesh { filename, scale } => {
+                    let scale = Vector3::from(scale.map_or([1.0; 3], |s| s.0));
+                    if !scale.iter().all(|s| s.is_finite() && *s != 0.0) {
+                        return Err(bad(format!(
+                            "mesh scale {:?} must be finite and non-zero",
+                            scale.as_slice()
+                        )));
+                    }
+                    meshes.push(MeshRef {
+                        link: mi,
+                        index: ci,
+                        uri: filename.clone(),
+                        scale,
+                        origin: t,
+                    });
+                    continue;
+                }
             };
             if !(radius.is_finite() && radius >= 0.0 && length.is_finite() && length >= 0.0) {
                 return Err(bad(format!(
                     "radius={radius} length={length} must be finite and >= 0"
                 )));
             }
-            if !pose_is_finite(&col.origin) {
-                return Err(bad("origin xyz/rpy is not finite".into()));
-            }
-            let t = pose_to_isometry(&col.origin);
             let half = Vector3::new(0.0, 0.0, 0.5 * length);
             capsules.push(Capsule {
                 link: mi,
@@ -630,5 +672,9 @@ fn build(xml: &str, src: &str, base: &str, tip: &str) -> Result<RobotModel, Robo
         links,
         tip: path_joints.len(),
         capsules,
+        boxes,
+        meshes,
+        urdf_dir: None,
+        source: src.to_string(),
     })
 }

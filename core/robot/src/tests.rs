@@ -69,10 +69,18 @@ fn panda_structure() {
         lim.qd_max,
         vec![2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
     );
-    // 1 per link 0..4, 6; 2 on link5, link7 and the hand.
-    assert_eq!(m.capsules().len(), 12);
+    // A collision mesh per link 0..7 and the hand; one capsule, the fingers'.
     let hand = m.link_index("panda_hand").unwrap();
-    assert_eq!(m.capsules().iter().filter(|c| c.link == hand).count(), 2);
+    let meshed: Vec<&str> = m
+        .collision_meshes()
+        .iter()
+        .map(|r| m.link_names()[r.link].as_str())
+        .collect();
+    let mut want: Vec<String> = (0..8).map(|i| format!("panda_link{i}")).collect();
+    want.push("panda_hand".into());
+    assert_eq!(meshed, want);
+    assert_eq!(m.capsules().len(), 1);
+    assert_eq!(m.capsules()[0].link, hand);
 
     // Same chain up to the TCP.
     let t = panda("panda_tcp");
@@ -130,7 +138,9 @@ fn panda_check_values() {
 
 #[test]
 fn panda_capsules_world() {
-    let m = panda("panda_link8");
+    // The capsule model of the Panda (the shipped one has meshes).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/urdf/panda_capsules.urdf");
+    let m = RobotModel::from_urdf_file(&path, "panda_link0", "panda_link8").unwrap();
     let mut out = vec![(Point3::origin(), Point3::origin(), 0.0); m.capsules().len()];
     let kin = fk(&m, &[0.0; 7]);
     kin.world_capsules(&m, &mut out);

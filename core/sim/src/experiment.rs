@@ -18,6 +18,7 @@ use crate::{Scene, SceneError, SimConfig};
 use priostack_engine::config::{ConfigError, InputKind, Stack};
 use priostack_engine::control::{OnStall, StallWatchdog, StopHandle};
 use priostack_engine::cycle::{BuildError, InputSample, Runtime, Status};
+use priostack_engine::robot::Body;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -39,6 +40,10 @@ pub struct RunSpec {
     /// Contact compliance of the simulated arm ([`SimConfig::joint_damping`];
     /// infinite = kinematic).
     pub joint_damping: f64,
+    /// The simulated arm's collision geometry when it is not the stack's
+    /// URDF's (`None`): a controller whose model of the arm differs from
+    /// the arm, as a real one's may.
+    pub plant_body: Option<Body>,
 }
 
 /// One recorded instant (Fig. 6 signals).
@@ -83,7 +88,7 @@ pub struct RunResult {
     pub waypoints: usize,
     /// Largest ‖Δq̇‖ between consecutive commands, rad/s.
     pub max_dqdot: f64,
-    /// Largest ground-truth capsule penetration into a box, m.
+    /// Largest ground-truth penetration of the arm's collision geometry into a box, m.
     pub max_penetration: f64,
     /// Ground truth: time with a link without skin inside a box, s.
     pub t_unsensed: f64,
@@ -186,7 +191,8 @@ pub fn run_supervised(
         joint_damping: spec.joint_damping,
         ..SimConfig::default()
     };
-    let mut ls = Lockstep::new(runtime, scene, spec.start, config)?;
+    let mut ls =
+        Lockstep::with_plant_body(runtime, spec.plant_body.clone(), scene, spec.start, config)?;
     let _watchdog = match supervision.on_stall {
         Some(on_stall) => {
             let rt = &ls.runtime;
@@ -243,7 +249,7 @@ pub fn run_supervised(
             t_c += dt;
         }
         let truth = ls.sim.ground_truth();
-        max_pen = max_pen.max(truth.max_capsule_penetration);
+        max_pen = max_pen.max(truth.max_body_penetration);
         if truth.unsensed_links != 0 {
             t_unsensed += dt;
         }

@@ -14,7 +14,7 @@ use priostack_engine::config::{InputKind, Stack};
 use priostack_engine::cycle::{InputSample, Runtime, SampleData, Status};
 use priostack_engine::perception::CalibrationFile;
 use priostack_engine::perception::{SkinCalibration, TofCalibration};
-use priostack_engine::robot::RobotModel;
+use priostack_engine::robot::{Body, MeshSearch, RobotModel};
 use priostack_engine::wire::{self, AlignedBuf, Stamper};
 
 /// Most inputs a lockstep run can feed (sample slots live on the stack).
@@ -77,6 +77,19 @@ impl Lockstep {
         start: usize,
         config: SimConfig,
     ) -> Result<Lockstep, LockstepError> {
+        Lockstep::with_plant_body(runtime, None, scene, start, config)
+    }
+
+    /// [`Lockstep::new`] with the simulated arm's collision geometry given
+    /// (`None`: the stack's URDF's, as `new`): a controller whose model of
+    /// the arm is not the plant's, as on a real arm.
+    pub fn with_plant_body(
+        runtime: Runtime,
+        body: Option<Body>,
+        scene: Scene,
+        start: usize,
+        config: SimConfig,
+    ) -> Result<Lockstep, LockstepError> {
         let kinds: Vec<(String, InputKind)> = runtime
             .input_names()
             .map(str::to_owned)
@@ -87,7 +100,7 @@ impl Lockstep {
         }
         let model = runtime.model().clone();
         let dof = model.dof();
-        let sim = simulator_for(runtime.stack(), model, scene, start, config)?;
+        let sim = simulator_with_body(runtime.stack(), model, body, scene, start, config)?;
         Ok(Lockstep {
             sim,
             runtime,
@@ -193,10 +206,23 @@ impl Lockstep {
 
 /// A simulator of `stack`'s robot with the skin and ToF ring its `tactile` /
 /// `tof` inputs are calibrated for (what `Lockstep` and `priostack sim-robot`
-/// both run).
+/// both run). The arm's collision geometry is the URDF's, meshes found
+/// through the stack's `[robot] package_path`.
 pub fn simulator_for(
     stack: &Stack,
     model: RobotModel,
+    scene: Scene,
+    start: usize,
+    config: SimConfig,
+) -> Result<Simulator, LockstepError> {
+    simulator_with_body(stack, model, None, scene, start, config)
+}
+
+/// [`simulator_for`] with the arm's collision geometry given (`None`: the URDF's).
+pub fn simulator_with_body(
+    stack: &Stack,
+    model: RobotModel,
+    body: Option<Body>,
     scene: Scene,
     start: usize,
     config: SimConfig,
@@ -234,5 +260,13 @@ pub fn simulator_for(
             _ => {}
         }
     }
-    Ok(Simulator::new(model, scene, skin, tof, start, config)?)
+    let body = match body {
+        Some(body) => body,
+        None => model
+            .body(&MeshSearch::new(stack.robot.package_path.clone()))
+            .map_err(|e| SimError::Body(Box::new(e)))?,
+    };
+    Ok(Simulator::with_body(
+        model, body, scene, skin, tof, start, config,
+    )?)
 }

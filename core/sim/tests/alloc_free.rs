@@ -70,7 +70,7 @@ fn run(with_contact: bool) {
     for _ in 0..400 {
         sim.step(&cmd);
         let gt = sim.ground_truth();
-        contact_steps += usize::from(gt.max_capsule_penetration > 0.0);
+        contact_steps += usize::from(gt.max_body_penetration > 0.0);
     }
     COUNT.with(|c| c.set(false));
     let allocs = ALLOCS.with(Cell::get);

@@ -101,17 +101,11 @@ fn short_run(seed: u64) -> experiment::RunResult {
         timeout: 3.0,
         record_every: 20,
         joint_damping: f64::INFINITY,
+        plant_body: None,
     };
     // Plugins come from this build, not from wherever the stack says.
-    unsafe_env_plugin_path();
+    common::set_plugin_path_once();
     experiment::run(&spec, |_| {}).unwrap_or_else(|e| panic!("{e}"))
-}
-
-fn unsafe_env_plugin_path() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    // SAFETY: set once, before any other thread of this test binary reads the
-    // environment through the plugin search (Once serialises it).
-    ONCE.call_once(|| unsafe { std::env::set_var("PRIOSTACK_PLUGIN_PATH", common::plugin_dir()) });
 }
 
 #[test]

@@ -122,7 +122,9 @@ fn ring_sees_the_nearby_column_and_filters_the_arm() {
                 status: frame.status,
             },
             sim.kinematics().frames(),
-            model.capsules(),
+            &model
+                .body(&priostack_engine::robot::MeshSearch::default())
+                .unwrap(),
             &mut out,
         )
         .unwrap();

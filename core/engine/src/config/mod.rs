@@ -239,6 +239,10 @@ pub struct RobotSection {
     pub qdd_max: Option<Vec<f64>>,
     /// Joint jerk limits (rad/s³), each finite and > 0.
     pub jerk_max: Option<Vec<f64>>,
+    /// Directories searched first for the URDF's `package://` mesh URIs
+    /// (resolved against the stack file's directory; each exists); see
+    /// `priostack_robot::MeshSearch`.
+    pub package_path: Vec<PathBuf>,
     /// The `[robot]` table.
     pub span: TextSpan,
 }

@@ -43,6 +43,8 @@ pub(super) struct RawRobot {
     pub rate_hz: Option<Spanned<f64>>,
     pub qdd_max: Option<Vec<Spanned<f64>>>,
     pub jerk_max: Option<Vec<Spanned<f64>>>,
+    #[serde(default)]
+    pub package_path: Vec<Spanned<String>>,
 }
 
 #[derive(Deserialize, Debug)]

@@ -19,7 +19,7 @@ use crate::perception::{
     CalibrationError, ContactExtractor, ObstacleExtractor, SkinCalibration, SkinParams,
     TofCalibration, TofParams,
 };
-use crate::robot::{Kinematics, RobotError, RobotModel};
+use crate::robot::{Body, Kinematics, MeshSearch, RobotError, RobotModel};
 use priostack_abi::PsFrame;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -147,6 +147,16 @@ pub(super) fn build(stack: Stack, spawner: Option<&dyn Spawner>) -> Result<Runti
     let n = model.dof();
     let kin = Kinematics::new(&model);
     let dt = 1.0 / stack.robot.rate_hz;
+    let body = if stack.inputs.values().any(|i| i.kind == InputKind::Tof) {
+        model
+            .body(&MeshSearch::new(stack.robot.package_path.clone()))
+            .map_err(|source| BuildError::Robot {
+                loc: robot_loc.clone(),
+                source: Box::new(source),
+            })?
+    } else {
+        Body::from_capsules(model.capsules().to_vec())
+    };
 
     let limits = model.limits();
     let qdd_max = acceleration_limits(&stack, &model).map_err(|message| BuildError::Limits {
@@ -366,6 +376,7 @@ pub(super) fn build(stack: Stack, spawner: Option<&dyn Spawner>) -> Result<Runti
         last_cycle_ns: 0,
         stage_ns: Default::default(),
         kin,
+        body,
         model,
         stack,
     })

@@ -6,7 +6,7 @@ use super::{Fault, Runtime, SampleFault};
 use crate::config::{InputKind, OnStale};
 use crate::io::{InputSample, SampleData};
 use crate::perception::{ContactExtractor, ObstacleExtractor, TactileFrameRef, TofFrameRef};
-use crate::robot::{Kinematics, RobotModel};
+use crate::robot::{Body, Kinematics};
 use priostack_abi::{PsContact, PsObstacle};
 
 // One per input, built once and never moved on the hot path: boxing the
@@ -65,7 +65,7 @@ impl Runtime {
                     None
                 };
                 let refused = refused.or_else(|| {
-                    process_sample(&mut input.perception, input.kind, s, &self.kin, &self.model)
+                    process_sample(&mut input.perception, input.kind, s, &self.kin, &self.body)
                         .err()
                 });
                 match refused {
@@ -144,7 +144,7 @@ fn process_sample(
     kind: InputKind,
     sample: &InputSample<'_>,
     kin: &Kinematics,
-    model: &RobotModel,
+    body: &Body,
 ) -> Result<(), SampleFault> {
     match (perception, sample.data) {
         (
@@ -173,7 +173,7 @@ fn process_sample(
                     status,
                 },
                 kin.frames(),
-                model.capsules(),
+                body,
                 obstacles,
             )
             .map(|_| ())

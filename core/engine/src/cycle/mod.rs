@@ -47,7 +47,7 @@ use crate::compose::{Composer, LevelStats, Saturator};
 use crate::config::{InputKind, Stack};
 use crate::host::call::copy_frames;
 use crate::host::isolated::Spawner;
-use crate::robot::{Kinematics, RobotModel};
+use crate::robot::{Body, Kinematics, RobotModel};
 use inputs::{InputState, Perception};
 use priostack_abi::{PsContact, PsFrame, PsInput, PsObstacle};
 use std::sync::Arc;
@@ -78,6 +78,9 @@ pub enum Status {
 pub struct Runtime {
     stack: Stack,
     model: RobotModel,
+    /// The robot's collision geometry for the ToF self filter (meshes read
+    /// only when a ToF input needs them).
+    body: Body,
     kin: Kinematics,
     frames: Vec<PsFrame>,
     /// What each task is lent: copies of q, q̇ and the frames.
@@ -135,6 +138,13 @@ impl Runtime {
     /// The robot model.
     pub fn model(&self) -> &RobotModel {
         &self.model
+    }
+
+    /// The collision geometry the ToF self filter uses: the capsules, boxes
+    /// and mesh hulls of the URDF when a ToF input exists, the capsules and
+    /// boxes only otherwise (meshes are not read where nothing needs them).
+    pub fn body(&self) -> &Body {
+        &self.body
     }
     /// This cycle's kinematics.
     pub fn kinematics(&self) -> &Kinematics {

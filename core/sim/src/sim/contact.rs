@@ -1,5 +1,5 @@
-//! Contact physics of the simulator: penetrations of taxels and link
-//! capsules into the compliant boxes (parry3d GJK/EPA), their joint torques
+//! Contact physics of the simulator: penetrations of taxels and of the
+//! arm's collision pieces (capsules, mesh hulls) into the compliant boxes (parry3d GJK/EPA), their joint torques
 //! through the point Jacobians, and capsule ray casts for the ToF model.
 
 use super::*;
@@ -72,26 +72,28 @@ pub(super) const NO_PENETRATION: Penetration = Penetration {
     normal: Vector3::new(0.0, 0.0, 0.0),
 };
 
-/// Penetration of `cap` (base frame) into box `o`, by GJK and, when the shapes
-/// overlap, EPA in the caller's workspaces (what `query::contact` does inside).
-pub(super) fn penetration(
+/// Penetration of `shape` (placed by `pose`, base ← shape) into box `o`, by
+/// GJK and, when the shapes overlap, EPA in the caller's workspaces (what
+/// `query::contact` does inside).
+pub(super) fn penetration<S: SupportMap>(
     o: &Obstacle,
-    cap: &Capsule,
+    shape: &S,
+    pose: &Isometry3<f64>,
     simplex: &mut VoronoiSimplex,
     epa: &mut EPA,
 ) -> Penetration {
-    // Box frame ← base frame.
-    let pos12 = o.iso.inverse();
+    // Box frame ← shape frame.
+    let pos12 = o.iso.inverse() * pose;
     let dir = Unit::try_new(pos12.translation.vector, 1e-12).unwrap_or(Vector3::x_axis());
-    simplex.reset(CSOPoint::from_shapes(&pos12, &o.shape, cap, &dir));
-    let found = match gjk::closest_points(&pos12, &o.shape, cap, 0.0, true, simplex) {
+    simplex.reset(CSOPoint::from_shapes(&pos12, &o.shape, shape, &dir));
+    let found = match gjk::closest_points(&pos12, &o.shape, shape, 0.0, true, simplex) {
         GJKResult::ClosestPoints(p1, p2, n) => Some((p1, p2, n)),
-        GJKResult::Intersection => epa.closest_points(&pos12, &o.shape, cap, simplex),
+        GJKResult::Intersection => epa.closest_points(&pos12, &o.shape, shape, simplex),
         _ => None,
     };
     match found {
-        // p1 (box surface), p2 (deepest capsule point) and n are in the box frame;
-        // overlapping, p2 − p1 points into the box, against the outward normal n.
+        // p1 (box surface), p2 (deepest point of the shape) and n are in the box
+        // frame; overlapping, p2 − p1 points into the box, against the outward normal n.
         Some((p1, p2, n)) => {
             let depth = -(p2 - p1).dot(&n);
             if depth > 0.0 {
@@ -140,7 +142,7 @@ impl Simulator {
     /// surface and chatter; the skin frame only decides which taxels to look at
     /// (a taxel entering a box between frames is caught by its capsule meanwhile).
     pub(super) fn update_contact_torque(&mut self) {
-        self.contact_torque.copy_from_slice(&self.capsule_torque);
+        self.contact_torque.copy_from_slice(&self.body_torque);
         let Some(skin) = &self.skin else { return };
         let frames = self.kin.frames();
         for &i in &skin.active {
@@ -172,13 +174,18 @@ impl Simulator {
         }
     }
 
-    /// Frames, capsules, capsule penetrations and (compliance on) their joint torque
-    /// at the current `q`.
+    /// Frames, capsules, the collision pieces' penetrations and (compliance on)
+    /// their joint torque at the current `q`.
     pub(super) fn update_geometry(&mut self) {
         self.kin.update(&self.model, &self.q);
-        self.kin.world_capsules(&self.model, &mut self.capsules);
+        let frames = self.kin.frames();
+        for (slot, c) in self.capsules.iter_mut().zip(&self.body.capsules) {
+            let (a, b) = c.segment_in(&frames[c.link]);
+            *slot = (a, b, c.radius);
+        }
         let compliant = self.compliant();
-        self.capsule_torque.fill(0.0);
+        self.body_torque.fill(0.0);
+        let identity = Isometry3::identity();
         for (k, (c, depth)) in self
             .capsules
             .iter()
@@ -187,23 +194,47 @@ impl Simulator {
         {
             *depth = 0.0;
             let cap = Capsule::new(c.0, c.1, c.2);
-            let aabb = cap.aabb(&Isometry3::identity());
+            let aabb = cap.aabb(&identity);
             for o in &self.obstacles {
                 if !aabb.intersects(&o.aabb) {
                     continue;
                 }
-                let pen = penetration(o, &cap, &mut self.simplex, &mut self.epa);
+                let pen = penetration(o, &cap, &identity, &mut self.simplex, &mut self.epa);
                 *depth = depth.max(pen.depth);
                 if compliant && pen.depth > 0.0 {
                     let f = pen.normal * (o.stiffness * pen.depth);
                     add_point_torque(
                         &self.kin,
                         &self.model,
-                        self.model.capsules()[k].link,
+                        self.body.capsules[k].link,
                         &pen.point,
                         &f,
                         &mut self.jac,
-                        &mut self.capsule_torque,
+                        &mut self.body_torque,
+                    );
+                }
+            }
+        }
+        for (h, depth) in self.body.hulls.iter().zip(self.hull_depth.iter_mut()) {
+            *depth = 0.0;
+            let pose = self.kin.frames()[h.link];
+            let aabb = h.shape().aabb(&pose);
+            for o in &self.obstacles {
+                if !aabb.intersects(&o.aabb) {
+                    continue;
+                }
+                let pen = penetration(o, h.shape(), &pose, &mut self.simplex, &mut self.epa);
+                *depth = depth.max(pen.depth);
+                if compliant && pen.depth > 0.0 {
+                    let f = pen.normal * (o.stiffness * pen.depth);
+                    add_point_torque(
+                        &self.kin,
+                        &self.model,
+                        h.link,
+                        &pen.point,
+                        &f,
+                        &mut self.jac,
+                        &mut self.body_torque,
                     );
                 }
             }
@@ -277,7 +308,13 @@ impl Simulator {
                 0.05 * (0.7 * a).sin(),
             );
             let cap = Capsule::new(c - u * 0.1, c + u * 0.1, 0.02 + 0.002 * k as f64);
-            penetration(&o, &cap, &mut self.simplex, &mut self.epa);
+            penetration(
+                &o,
+                &cap,
+                &Isometry3::identity(),
+                &mut self.simplex,
+                &mut self.epa,
+            );
         }
     }
 }

@@ -1,17 +1,19 @@
 //! The lockstep simulator: integrates the commanded joint velocity, finds
-//! taxel and capsule penetrations into the compliant boxes, and renders skin
+//! taxel and collision-geometry penetrations (the URDF's capsules, boxes and
+//! mesh hulls) into the compliant boxes, and renders skin
 //! and ToF frames at their own rates.
 //!
 //! Contact compliance (quasi-static; [`SimConfig::joint_damping`], infinite =
 //! purely kinematic arm): the boxes push back. Every penetrating
-//! capsule and taxel feels `f = stiffness · depth` along the box's outward
+//! collision piece and taxel feels `f = stiffness · depth` along the box's outward
 //! normal; the arm is a joint admittance with damping `b`
 //! ([`SimConfig::joint_damping`]), so the applied velocity is
 //! `q̇ = q̇_cmd + Σ J_p(point)ᵀ f / b`, clamped to the velocity limits. Obstacles
 //! therefore impede and deviate the arm, and collisions the skin cannot sense
-//! (capsules without taxels) still have a physical effect.
+//! (pieces without taxels) still have a physical effect.
 //!
-//! Every geometric query goes through parry3d (cuboids, capsules, rays); the
+//! Every geometric query goes through parry3d (cuboids, capsules, convex
+//! polyhedra, rays); the
 //! only arithmetic done here is bounding-sphere culling and the sensor models.
 
 use std::sync::Arc;
@@ -21,12 +23,13 @@ use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
 use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::shape::SupportMap;
 use parry3d_f64::shape::{Ball, Capsule, Cuboid};
 use priostack_engine::perception::tof::zone_angle;
 use priostack_engine::perception::{
     SkinCalibration, TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TofCalibration,
 };
-use priostack_engine::robot::{Kinematics, RobotModel};
+use priostack_engine::robot::{Body, Kinematics, MeshSearch, RobotModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -152,6 +155,10 @@ pub enum SimError {
         /// Number of model links.
         links: usize,
     },
+    /// The robot's collision geometry could not be read (a mesh missing,
+    /// unreadable or flat).
+    #[error("{0}")]
+    Body(Box<priostack_engine::robot::RobotError>),
 }
 
 /// A borrowed sensor frame.
@@ -189,13 +196,14 @@ pub struct GroundTruth {
     pub contact_force: f64,
     /// Deepest taxel penetration into a box, metres.
     pub max_taxel_penetration: f64,
-    /// Deepest robot capsule penetration into a box, metres.
-    pub max_capsule_penetration: f64,
-    /// Whether any taxel or capsule is inside a box.
+    /// Deepest penetration of a piece of the arm's collision geometry (capsule
+    /// or mesh hull) into a box, metres.
+    pub max_body_penetration: f64,
+    /// Whether any taxel or collision piece is inside a box.
     pub in_contact: bool,
-    /// Bit `l` set: link `l` has a taxel or capsule inside a box.
+    /// Bit `l` set: link `l` has a taxel or collision piece inside a box.
     pub contact_links: u64,
-    /// Bit `l` set: a capsule of link `l` is inside a box but none of its taxels is (unsensed collision).
+    /// Bit `l` set: a collision piece of link `l` is inside a box but none of its taxels is (unsensed collision).
     pub unsensed_links: u64,
     /// Smallest distance from a ToF sensor origin to a box, metres (infinite without ToF or boxes).
     pub min_ring_distance: f64,
@@ -219,8 +227,14 @@ pub struct Simulator {
     q: Vec<f64>,
     qdot: Vec<f64>,
     obstacles: Vec<Obstacle>,
+    /// The arm's collision geometry (link frames): what boxes push, what ToF
+    /// rays hit and what counts as a collision.
+    body: Body,
+    /// `body.capsules` in the base frame at the current `q`: a, b, radius.
     capsules: Vec<(Point3<f64>, Point3<f64>, f64)>,
     capsule_depth: Vec<f64>,
+    /// Penetration of each of `body.hulls` into the boxes at the current `q`.
+    hull_depth: Vec<f64>,
     skin: Option<Skin>,
     tof: Option<Tof>,
     skin_rng: ChaCha8Rng,
@@ -229,8 +243,8 @@ pub struct Simulator {
     /// fresh EPA (heap buffers) per deep-penetration query.
     simplex: VoronoiSimplex,
     epa: EPA,
-    /// Joint torque of the capsule contacts at the current `q`, N·m.
-    capsule_torque: Vec<f64>,
+    /// Joint torque of the collision pieces' contacts at the current `q`, N·m.
+    body_torque: Vec<f64>,
     /// Joint torque of all contacts applied during the last step, N·m.
     contact_torque: Vec<f64>,
     /// 3 × dof point Jacobian workspace, row-major.
@@ -259,7 +273,9 @@ fn non_negative(name: &str, v: f64) -> Result<(), SimError> {
 
 impl Simulator {
     /// Builds a simulator with the arm at `scene.starts[start]`, at rest, and
-    /// renders the first skin and ToF frames (time 0).
+    /// renders the first skin and ToF frames (time 0). The arm's collision
+    /// geometry is the model's [`RobotModel::body`], meshes found from the
+    /// URDF's directory and the environment (`priostack_robot::MeshSearch`).
     pub fn new(
         model: impl Into<Arc<RobotModel>>,
         scene: Scene,
@@ -269,6 +285,32 @@ impl Simulator {
         config: SimConfig,
     ) -> Result<Simulator, SimError> {
         let model = model.into();
+        let body = model
+            .body(&MeshSearch::default())
+            .map_err(|e| SimError::Body(Box::new(e)))?;
+        Simulator::with_body(model, body, scene, skin, tof, start, config)
+    }
+
+    /// [`Simulator::new`] with the arm's collision geometry given: a plant whose
+    /// body differs from what the controller's URDF says, for example.
+    pub fn with_body(
+        model: impl Into<Arc<RobotModel>>,
+        body: Body,
+        scene: Scene,
+        skin: Option<SkinCalibration>,
+        tof: Option<TofCalibration>,
+        start: usize,
+        config: SimConfig,
+    ) -> Result<Simulator, SimError> {
+        let model = model.into();
+        let links = model.link_names().len();
+        if body.links_needed() > links {
+            return Err(SimError::BadLink {
+                what: "collision geometry".into(),
+                link: body.links_needed() - 1,
+                links,
+            });
+        }
         let scene_name = scene.path.display().to_string();
         positive("dt", config.dt)?;
         positive("skin_rate_hz", config.skin_rate_hz)?;
@@ -366,7 +408,8 @@ impl Simulator {
         let mut tof_rng = ChaCha8Rng::seed_from_u64(config.seed);
         tof_rng.set_stream(2);
 
-        let ncaps = model.capsules().len();
+        let ncaps = body.capsules.len();
+        let nhulls = body.hulls.len();
         let mut sim = Simulator {
             kin: Kinematics::new(&model),
             model,
@@ -377,15 +420,17 @@ impl Simulator {
             qdot: vec![0.0; dof],
             q,
             obstacles,
+            body,
             capsules: vec![(Point3::origin(), Point3::origin(), 0.0); ncaps],
             capsule_depth: vec![0.0; ncaps],
+            hull_depth: vec![0.0; nhulls],
             skin,
             tof,
             skin_rng,
             tof_rng,
             simplex: VoronoiSimplex::new(),
             epa: EPA::new(),
-            capsule_torque: vec![0.0; dof],
+            body_torque: vec![0.0; dof],
             contact_torque: vec![0.0; dof],
             jac: vec![0.0; 3 * dof],
         };
@@ -576,17 +621,27 @@ impl Simulator {
             }
         }
         let mut touched = 0u64;
-        for (k, &d) in self.capsule_depth.iter().enumerate() {
+        let pieces = self
+            .capsule_depth
+            .iter()
+            .zip(&self.body.capsules)
+            .map(|(d, c)| (*d, c.link));
+        let hulls = self
+            .hull_depth
+            .iter()
+            .zip(&self.body.hulls)
+            .map(|(d, h)| (*d, h.link));
+        for (d, link) in pieces.chain(hulls) {
             if d > 0.0 {
-                gt.max_capsule_penetration = gt.max_capsule_penetration.max(d);
-                touched |= bit(self.model.capsules()[k].link);
+                gt.max_body_penetration = gt.max_body_penetration.max(d);
+                touched |= bit(link);
             }
         }
         gt.contact_links = sensed | touched;
         gt.unsensed_links = touched & !sensed;
         gt.in_contact = gt.contact_links != 0
             || gt.max_taxel_penetration > 0.0
-            || gt.max_capsule_penetration > 0.0;
+            || gt.max_body_penetration > 0.0;
         if let Some(tof) = &self.tof {
             for m in &tof.mounts {
                 let p = Point3::from((self.kin.frames()[m.link] * m.pose).translation.vector);

@@ -21,6 +21,23 @@ fn model() -> Arc<RobotModel> {
     )
 }
 
+/// The Panda with the capsules it had before its meshes (same links and
+/// joints): where a test's arithmetic is a capsule's.
+fn capsule_model() -> Arc<RobotModel> {
+    Arc::new(
+        RobotModel::from_urdf_file(
+            &repo("tests/urdf/panda_capsules.urdf"),
+            "panda_link0",
+            "panda_tcp",
+        )
+        .unwrap(),
+    )
+}
+
+fn capsule_body() -> Body {
+    Body::from_capsules(capsule_model().capsules().to_vec())
+}
+
 fn skin_cal(m: &RobotModel) -> SkinCalibration {
     SkinCalibration::load(&repo("configs/skins/panda.toml"), &|n| m.link_index(n)).unwrap()
 }
@@ -60,6 +77,13 @@ fn sim(boxes: Vec<SceneBox>, config: SimConfig) -> Simulator {
     let m = model();
     let (s, t) = (skin_cal(&m), tof_cal(&m));
     Simulator::new(m, scene(boxes), Some(s), Some(t), 0, config).unwrap()
+}
+
+/// [`sim`] on the capsule arm ([`capsule_body`]).
+fn capsule_sim(boxes: Vec<SceneBox>, config: SimConfig) -> Simulator {
+    let m = model();
+    let (s, t) = (skin_cal(&m), tof_cal(&m));
+    Simulator::with_body(m, capsule_body(), scene(boxes), Some(s), Some(t), 0, config).unwrap()
 }
 
 /// World pose of ToF sensor `s` at the start pose, computed independently of the simulator.
@@ -241,11 +265,6 @@ fn zones_looking_at_the_robot_report_its_body() {
     let s = sim(vec![], quiet());
     let t = s.tof().unwrap();
     let cal = tof_cal(&model());
-    let caps: Vec<Capsule> = s
-        .capsules
-        .iter()
-        .map(|c| Capsule::new(c.0, c.1, c.2))
-        .collect();
     let mut seen = 0;
     for (k, sensor) in cal.sensors().iter().enumerate() {
         let pose = s.tof_pose(k);
@@ -262,10 +281,7 @@ fn zones_looking_at_the_robot_report_its_body() {
                 let th = |k: usize| (k as f64 - 3.5) * pitch;
                 let local = Point3::new(d * th(i).tan(), d * th(j).tan(), d);
                 let w = pose * local;
-                let gap = caps
-                    .iter()
-                    .map(|c| c.distance_to_point(&Isometry3::identity(), &w, true))
-                    .fold(f64::INFINITY, f64::min);
+                let gap = s.body.distance(s.kinematics().frames(), &w);
                 // The zone centre ray may miss where a sub-ray hit: allow a zone's width.
                 assert!(
                     gap < 0.02 + d * pitch,
@@ -316,7 +332,8 @@ fn pressing_the_forearm_into_a_box_raises_nearby_taxels() {
             },
             ..b
         };
-        let s = sim(vec![b], quiet());
+        // The capsule arm: its skin lies SKIN_OFFSET outside its capsules.
+        let s = capsule_sim(vec![b], quiet());
         let raw = s.tactile().unwrap().data;
         let r = resultant(raw, cal.baseline());
         // The pressed taxel keeps (1 − spread) of its force 1000 N/m·δ·(1 + δ/5 mm) at
@@ -345,10 +362,7 @@ fn pressing_the_forearm_into_a_box_raises_nearby_taxels() {
         assert!(gt.link_in_contact(s.model().link_index("panda_link5").unwrap()));
         // The skin is 4 mm thick: the capsule itself is touched only beyond that.
         let capsule = (depth - crate::layout::SKIN_OFFSET).max(0.0);
-        assert!(
-            (gt.max_capsule_penetration - capsule).abs() < 1e-6,
-            "{gt:?}"
-        );
+        assert!((gt.max_body_penetration - capsule).abs() < 1e-6, "{gt:?}");
         // Total force conservation: the spread moves force, the resultant keeps it.
         assert!((r - 250.0 * gt.contact_force).abs() < raw.len() as f64 * 0.5 + 1.0);
     }
@@ -393,9 +407,9 @@ fn capsule_penetration_without_skin_is_unsensed() {
     let gt = s.ground_truth();
     assert!(gt.in_contact);
     assert!(
-        gt.max_capsule_penetration > 0.05,
+        gt.max_body_penetration > 0.05,
         "{}",
-        gt.max_capsule_penetration
+        gt.max_body_penetration
     );
     assert!(gt.unsensed_links & (1 << l3) != 0);
     assert!(gt.min_ring_distance < 0.1);
@@ -617,7 +631,8 @@ fn one_subray_per_zone_is_the_perception_zone_direction() {
 }
 
 /// A box pressed `depth` deep into the skin at forearm taxel 300 (as in
-/// `pressing_the_forearm_into_a_box_raises_nearby_taxels`), compliance `b`.
+/// `pressing_the_forearm_into_a_box_raises_nearby_taxels`), compliance `b`,
+/// on the capsule arm (the skin lies `SKIN_OFFSET` outside its capsules).
 fn forearm_press(depth: f64, b: f64) -> Simulator {
     let (p, n) = taxel_world(300);
     let c = p + n * (0.05 - depth);
@@ -628,7 +643,7 @@ fn forearm_press(depth: f64, b: f64) -> Simulator {
         rpy: box_facing("b", p, -n, -depth, [0.02, 0.02, 0.05]).rpy,
         stiffness: 1000.0,
     };
-    sim(
+    capsule_sim(
         vec![bx],
         SimConfig {
             joint_damping: b,
@@ -643,7 +658,7 @@ fn settle(s: &mut Simulator, steps: usize) -> f64 {
     for _ in 0..steps {
         s.step(&zero);
     }
-    s.ground_truth().max_capsule_penetration
+    s.ground_truth().max_body_penetration
 }
 
 #[test]
@@ -652,7 +667,7 @@ fn a_box_pressed_into_the_forearm_pushes_the_arm_out() {
     let depth = 0.012;
     let initial = forearm_press(depth, f64::INFINITY)
         .ground_truth()
-        .max_capsule_penetration;
+        .max_body_penetration;
     assert!((initial - (depth - crate::layout::SKIN_OFFSET)).abs() < 1e-6);
 
     // Kinematic arm: nothing moves, the penetration stays.
@@ -686,7 +701,7 @@ fn contact_torque_is_the_jacobian_transpose_of_the_box_force() {
     // Virtual work: a small joint motion δq along the contact torque τ changes the
     // elastic energy Σ k·d²/2 by −τ·δq (f = k·d pushes along the outward normal).
     // Only the capsule is compared here (no skin), where the energy is exact.
-    let m = model();
+    let m = capsule_model();
     let mut k = Kinematics::new(&m);
     k.update(&m, &Q0);
     let l3 = m.link_index("panda_link3").unwrap();
@@ -708,7 +723,7 @@ fn contact_torque_is_the_jacobian_transpose_of_the_box_force() {
         Simulator::new(m.clone(), sc, None, None, 0, cfg).unwrap()
     };
     let mut s = make(&Q0);
-    let d0 = s.ground_truth().max_capsule_penetration;
+    let d0 = s.ground_truth().max_body_penetration;
     assert!(d0 > 0.005, "{d0}");
     // Stepping with b = 1e12 moves q by ~1e-15: τ is that of Q0.
     s.step(&[0.0; 7]);
@@ -717,7 +732,7 @@ fn contact_torque_is_the_jacobian_transpose_of_the_box_force() {
     assert!(norm > 1.0, "{tau:?}");
     let h = 1e-5;
     let q1: Vec<f64> = Q0.iter().zip(&tau).map(|(q, t)| q + h * t / norm).collect();
-    let d1 = make(&q1).ground_truth().max_capsule_penetration;
+    let d1 = make(&q1).ground_truth().max_body_penetration;
     let de = 500.0 * (d1 * d1 - d0 * d0);
     let predicted = -norm * h;
     assert!(

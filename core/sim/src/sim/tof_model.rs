@@ -1,5 +1,5 @@
 //! The ToF model: each zone casts sub-rays against the boxes and the arm's
-//! own capsules and reports the nearest perpendicular distance plus noise,
+//! own collision geometry (capsules and mesh hulls) and reports the nearest perpendicular distance plus noise,
 //! with the calibration's zone geometry, at the ring's rate.
 
 use super::*;
@@ -22,6 +22,7 @@ pub(super) struct TofMount {
 pub(super) enum Target {
     Box(usize),
     Capsule(usize),
+    Hull(usize),
 }
 
 pub(super) struct Tof {
@@ -136,6 +137,12 @@ impl Simulator {
                     tof.targets.push(Target::Capsule(k));
                 }
             }
+            for (k, h) in self.body.hulls.iter().enumerate() {
+                let (c, r) = h.bounding_sphere();
+                if visible(&(frames[h.link] * c), r) {
+                    tof.targets.push(Target::Hull(k));
+                }
+            }
             for zone in 0..m.zones * m.zones {
                 let mut best = f64::INFINITY;
                 for d in &tof.dirs[m.dirs.start + zone * per_zone..][..per_zone] {
@@ -156,6 +163,18 @@ impl Simulator {
                                 let iso = Isometry3::translation(mid.x, mid.y, mid.z);
                                 if bound.intersects_ray(&iso, &ray, t_max) {
                                     cast_capsule(&c.0, &c.1, c.2, &ray, t_max)
+                                } else {
+                                    None
+                                }
+                            }
+                            Target::Hull(k) => {
+                                let h = &self.body.hulls[k];
+                                let pose = &frames[h.link];
+                                let (c, r) = h.bounding_sphere();
+                                let c = pose * c;
+                                let iso = Isometry3::translation(c.x, c.y, c.z);
+                                if Ball::new(r).intersects_ray(&iso, &ray, t_max) {
+                                    h.shape().cast_ray(pose, &ray, t_max, true)
                                 } else {
                                     None
                                 }

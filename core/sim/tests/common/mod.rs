@@ -78,3 +78,12 @@ pub fn shipped() -> (
     let scene = priostack_sim::Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
     (model, skin, tof, scene)
 }
+
+/// Points the plugin search at this build's cdylibs (once per test binary):
+/// stacks loaded through `experiment` then find the plugins just built.
+pub fn set_plugin_path_once() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: set once, before any other thread of this test binary reads the
+    // environment through the plugin search (Once serialises it).
+    ONCE.call_once(|| unsafe { std::env::set_var("PRIOSTACK_PLUGIN_PATH", plugin_dir()) });
+}

@@ -66,6 +66,23 @@ impl Ctx<'_> {
         })
     }
 
+    /// A path that must name an existing directory.
+    fn existing_dir(&self, s: &Spanned<String>, context: &str, key: &str) -> Result<PathBuf> {
+        let p = self.resolve(s, context, key)?;
+        if !p.is_dir() {
+            return Err(self.invalid(
+                s.span(),
+                context,
+                format!(
+                    "{key} entry `{}` is not a directory (paths are relative to the stack file's directory `{}`)",
+                    p.display(),
+                    self.dir.display()
+                ),
+            ));
+        }
+        Ok(p)
+    }
+
     /// A path that must name an existing file.
     fn existing_file(&self, s: &Spanned<String>, context: &str, key: &str) -> Result<PathBuf> {
         let p = self.resolve(s, context, key)?;

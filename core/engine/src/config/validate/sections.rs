@@ -16,6 +16,11 @@ pub(super) fn robot(ctx: &Ctx, raw: &RawStack) -> Result<RobotSection> {
         rate_hz: opt_positive(ctx, &r.rate_hz, DEFAULT_RATE_HZ, c, "rate_hz")?,
         qdd_max: limit_vector(ctx, &r.qdd_max, c, "qdd_max", table.clone())?,
         jerk_max: limit_vector(ctx, &r.jerk_max, c, "jerk_max", table.clone())?,
+        package_path: r
+            .package_path
+            .iter()
+            .map(|d| ctx.existing_dir(d, c, "package_path"))
+            .collect::<Result<_>>()?,
         span: ctx.span(table),
     })
 }
