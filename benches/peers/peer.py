@@ -112,7 +112,7 @@ class Skin:
 
 
 class Tof:
-    def __init__(self, spec, capsules):
+    def __init__(self, spec, capsules, hulls):
         self.sensors = spec["sensors"]
         self.units = []
         for s in self.sensors:
@@ -123,6 +123,8 @@ class Tof:
         self.dbar, self.eps = spec["max_distance"], spec["eps"]
         self.min_points, self.margin = spec["min_points"], spec["self_filter_margin"]
         self.capsules = capsules
+        self.hulls = [dict(h, planes=np.array(h["planes"]), center=np.array(h["center"]))
+                      for h in hulls]
         self.dbscan_ns = 0
 
     def obstacles(self, d_mm, status, robot):
@@ -151,6 +153,18 @@ class Tof:
             dd = pts - (a + tt[:, None] * ab)
             r = c["radius"] + self.margin
             keep &= (dd * dd).sum(1) > r * r
+        for h in self.hulls:
+            # The runtime's test (ConvexHull::within_local): inside the inner
+            # ball, or inside every face plane moved out by the margin.
+            R, t = robot.pose(h["link"])
+            local = (pts - t) @ R
+            rel = local - h["center"]
+            r2 = (rel * rel).sum(1)
+            near = r2 <= (h["outer"] + self.margin) ** 2
+            inner = r2 <= h["inner"] ** 2
+            n, d = h["planes"][:, :3], h["planes"][:, 3]
+            grown = ((local @ n.T) - d <= self.margin).all(1)
+            keep &= ~(near & (inner | grown))
         pts = pts[keep]
         t0 = ns()
         labels = (DBSCAN(eps=self.eps, min_samples=self.min_points).fit(pts).labels_
@@ -306,7 +320,7 @@ def main():
     skin_i = next(i["index"] for i in inputs if i["kind"] == "Tactile")
     tof_i = next(i["index"] for i in inputs if i["kind"] == "Tof")
     skin = Skin(inputs[skin_i])
-    tof = Tof(inputs[tof_i], rec["capsules"])
+    tof = Tof(inputs[tof_i], rec["capsules"], rec.get("hulls", []))
     names = [i["name"] for i in inputs]
     tasks = []
     for t in stack["task"]:

@@ -184,6 +184,17 @@ impl ConvexHull {
         self.planes.len()
     }
 
+    /// The face planes, link frame: outward unit normal `n` and offset `d`
+    /// (inside ⇔ `n·p ≤ d` for every face).
+    pub fn planes(&self) -> &[(Vector3<f64>, f64)] {
+        &self.planes
+    }
+
+    /// A ball inside the hull: centre (that of [`bounding_sphere`](Self::bounding_sphere)) and radius.
+    pub fn inner_ball(&self) -> (Point3<f64>, f64) {
+        (self.center, self.inner)
+    }
+
     /// Whether `p` (link frame) lies in the hull grown by `margin`: inside
     /// every face plane moved outward by `margin`. That contains every point
     /// within `margin` of the hull (the exact Minkowski sum) and, past an edge

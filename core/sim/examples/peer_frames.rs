@@ -75,13 +75,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         json!({"q_min": l.q_min, "q_max": l.q_max, "qd_max": l.qd_max, "qdd_max": l.qdd_max,
                "margin": l.margin, "gain": l.gain}),
     );
+    // The self filter's geometry, as the runtime uses it (README, "Robots").
+    let body = rt.body();
     header.insert(
         "capsules".into(),
         Value::Array(
-            model
-                .capsules()
+            body.capsules
                 .iter()
                 .map(|c| json!({"link": c.link, "a": [c.a.x, c.a.y, c.a.z], "b": [c.b.x, c.b.y, c.b.z], "radius": c.radius}))
+                .collect(),
+        ),
+    );
+    header.insert(
+        "hulls".into(),
+        Value::Array(
+            body.hulls
+                .iter()
+                .map(|h| {
+                    let (c, inner) = h.inner_ball();
+                    let (_, outer) = h.bounding_sphere();
+                    json!({"link": h.link, "center": [c.x, c.y, c.z], "inner": inner, "outer": outer,
+                           "planes": h.planes().iter().map(|(n, d)| [n.x, n.y, n.z, *d]).collect::<Vec<_>>()})
+                })
                 .collect(),
         ),
     );

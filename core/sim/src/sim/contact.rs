@@ -110,6 +110,48 @@ pub(super) fn penetration<S: SupportMap>(
     }
 }
 
+/// What the boxes do to the arm's collision pieces at one `q`: the
+/// workspaces and the torque sum, borrowed from the simulator.
+struct PushBack<'a> {
+    obstacles: &'a [Obstacle],
+    kin: &'a Kinematics,
+    model: &'a RobotModel,
+    compliant: bool,
+    simplex: &'a mut VoronoiSimplex,
+    epa: &'a mut EPA,
+    jac: &'a mut [f64],
+    tau: &'a mut [f64],
+}
+
+impl PushBack<'_> {
+    /// Deepest penetration of `shape` (placed by `pose`, on `link`) into any
+    /// box; with compliance on, each box's push-back `k·depth` along its
+    /// normal is added to the torque.
+    fn piece<S: SupportMap + Shape>(
+        &mut self,
+        shape: &S,
+        pose: &Isometry3<f64>,
+        link: usize,
+    ) -> f64 {
+        let aabb = shape.compute_aabb(pose);
+        let mut deepest: f64 = 0.0;
+        for o in self.obstacles {
+            if !aabb.intersects(&o.aabb) {
+                continue;
+            }
+            let pen = penetration(o, shape, pose, self.simplex, self.epa);
+            deepest = deepest.max(pen.depth);
+            if self.compliant && pen.depth > 0.0 {
+                let f = pen.normal * (o.stiffness * pen.depth);
+                add_point_torque(
+                    self.kin, self.model, link, &pen.point, &f, self.jac, self.tau,
+                );
+            }
+        }
+        deepest
+    }
+}
+
 /// Adds `J_p(point)ᵀ f` of a point on `link` to `tau`, `jac` being a 3 × dof workspace.
 pub(super) fn add_point_torque(
     kin: &Kinematics,
@@ -183,61 +225,30 @@ impl Simulator {
             let (a, b) = c.segment_in(&frames[c.link]);
             *slot = (a, b, c.radius);
         }
-        let compliant = self.compliant();
         self.body_torque.fill(0.0);
+        let mut push = PushBack {
+            obstacles: &self.obstacles,
+            kin: &self.kin,
+            model: &self.model,
+            compliant: self.compliant(),
+            simplex: &mut self.simplex,
+            epa: &mut self.epa,
+            jac: &mut self.jac,
+            tau: &mut self.body_torque,
+        };
         let identity = Isometry3::identity();
-        for (k, (c, depth)) in self
+        for ((c, piece), depth) in self
             .capsules
             .iter()
+            .zip(&self.body.capsules)
             .zip(self.capsule_depth.iter_mut())
-            .enumerate()
         {
-            *depth = 0.0;
             let cap = Capsule::new(c.0, c.1, c.2);
-            let aabb = cap.aabb(&identity);
-            for o in &self.obstacles {
-                if !aabb.intersects(&o.aabb) {
-                    continue;
-                }
-                let pen = penetration(o, &cap, &identity, &mut self.simplex, &mut self.epa);
-                *depth = depth.max(pen.depth);
-                if compliant && pen.depth > 0.0 {
-                    let f = pen.normal * (o.stiffness * pen.depth);
-                    add_point_torque(
-                        &self.kin,
-                        &self.model,
-                        self.body.capsules[k].link,
-                        &pen.point,
-                        &f,
-                        &mut self.jac,
-                        &mut self.body_torque,
-                    );
-                }
-            }
+            *depth = push.piece(&cap, &identity, piece.link);
         }
         for (h, depth) in self.body.hulls.iter().zip(self.hull_depth.iter_mut()) {
-            *depth = 0.0;
             let pose = self.kin.frames()[h.link];
-            let aabb = h.shape().aabb(&pose);
-            for o in &self.obstacles {
-                if !aabb.intersects(&o.aabb) {
-                    continue;
-                }
-                let pen = penetration(o, h.shape(), &pose, &mut self.simplex, &mut self.epa);
-                *depth = depth.max(pen.depth);
-                if compliant && pen.depth > 0.0 {
-                    let f = pen.normal * (o.stiffness * pen.depth);
-                    add_point_torque(
-                        &self.kin,
-                        &self.model,
-                        h.link,
-                        &pen.point,
-                        &f,
-                        &mut self.jac,
-                        &mut self.body_torque,
-                    );
-                }
-            }
+            *depth = push.piece(h.shape(), &pose, h.link);
         }
     }
 

@@ -23,8 +23,8 @@ use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
 use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
-use parry3d_f64::shape::SupportMap;
 use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+use parry3d_f64::shape::{Shape, SupportMap};
 use priostack_engine::perception::tof::zone_angle;
 use priostack_engine::perception::{
     SkinCalibration, TOF_STATUS_NO_TARGET, TOF_STATUS_VALID, TofCalibration,

@@ -592,13 +592,13 @@ fn scene_start_poses_are_near_right_left_and_between_the_columns() {
         )
     };
     let (right, left) = (column("right_column"), column("left_column"));
+    // From the ring's circle (its centre on the upper-arm axis less the ring
+    // radius): the scene's starts are placed around the arm, not around how
+    // each sensor sits on the shell (`layout::ring_mount`).
+    let l3 = m.link_index("panda_link3").unwrap();
     let ring_distance = |s: &Simulator, c: &(Isometry3<f64>, Cuboid)| {
-        (0..8)
-            .map(|k| {
-                let p = Point3::from(s.tof_pose(k).translation.vector);
-                c.1.distance_to_point(&c.0, &p, true)
-            })
-            .fold(f64::INFINITY, f64::min)
+        let centre = s.kinematics().frames()[l3] * Point3::new(0.0, 0.0, crate::layout::RING_Z);
+        c.1.distance_to_point(&c.0, &centre, true) - crate::layout::RING_RADIUS
     };
     let mut d = vec![];
     for name in ["right", "left", "middle"] {
