@@ -386,6 +386,10 @@ def main():
         c2 = ns()
         stale = {}
         for inp in inputs:
+            if inp["index"] not in stamps:
+                # The joint state: the replay gives every cycle its own.
+                stale[inp["index"]] = False
+                continue
             i, st = inp["index"], stamps[inp["index"]]
             stale[i] = (t - st > inp["max_age"]) if st is not None else (t - start > inp["max_age"])
         levels = [joint_limit_level(lim, q)]

@@ -197,10 +197,11 @@ impl ConvexHull {
 
     /// Whether `p` (link frame) lies in the hull grown by `margin`: inside
     /// every face plane moved outward by `margin`. That contains every point
-    /// within `margin` of the hull (the exact Minkowski sum) and, past an edge
-    /// or vertex where faces meet at an angle, a little more: at most
-    /// `margin·(1/cos(θ/2) − 1)` farther for faces turning by θ (8 % of the
-    /// margin at 45°; Franka's meshes turn by far less between neighbours).
+    /// within `margin` of the hull (the exact Minkowski sum) and a little more
+    /// past edges and vertices: `margin·(1/cos(θ/2) − 1)` farther at an edge
+    /// whose faces turn by θ (8 % of the margin at 45°; Franka's meshes turn
+    /// by far less between neighbours), more at a sharp vertex (a cube's
+    /// corner: `(√3 − 1)·margin`).
     /// A self filter may err towards the robot; it costs no GJK per point,
     /// which kept the paper's ring above 100 µs per frame.
     pub fn within_local(&self, p: &Point3<f64>, margin: f64) -> bool {

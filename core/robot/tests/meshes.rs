@@ -355,6 +355,15 @@ fn broken_and_hostile_mesh_files_are_clear_errors() {
     .unwrap();
     let e = RobotModel::from_urdf_file(&path, "base", "arm").unwrap_err();
     assert!(e.to_string().contains("scale"), "{e}");
+    // So does a box without volume or of NaN size.
+    for size in ["0 0.1 0.1", "0.1 NaN 0.1", "-1 1 1"] {
+        std::fs::write(&path, one_link(&format!(r#"<box size="{size}"/>"#))).unwrap();
+        let e = RobotModel::from_urdf_file(&path, "base", "arm").unwrap_err();
+        assert!(
+            e.to_string().contains("link 'arm' collision #0: box size"),
+            "{size}: {e}"
+        );
+    }
 }
 
 #[test]

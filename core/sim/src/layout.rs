@@ -168,7 +168,9 @@ fn patch(
 
 /// The simulated Panda skin: ≈590 taxels around the thick forearm capsule of
 /// panda_link5 and ≈600 on the hand body and fingers of panda_hand, on a
-/// 7.5 mm grid 4 mm outside the capsules, normals radial.
+/// 7.5 mm grid 4 mm outside the capsules, normals radial. (Franka's shell
+/// bulges past the capsules in places: 10 forearm and 46 hand taxels lie up
+/// to 3 and 10 mm inside it.)
 pub fn panda_skin_layout() -> Vec<PatchSpec> {
     let [arm, wrist] = link5_capsules();
     let mut forearm = Vec::new();

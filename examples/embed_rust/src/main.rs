@@ -10,8 +10,9 @@ use priostack_engine::config::{InputKind, Stack};
 use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
 use priostack_engine::cycle::Runtime;
 use priostack_engine::io::{
-    PortInfo, Fill, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
+    Fill, PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
 };
+use priostack_engine::perception::{CalibrationFile, SkinCalibration, TofCalibration};
 use priostack_engine::wire::{self, AlignedBuf, Message, MsgType, Stamper};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -26,13 +27,19 @@ struct Arm {
 type Shared = Arc<Mutex<Arm>>;
 
 /// One input of the robot: joint state every step, a quiet skin (every taxel
-/// at its 10000-count baseline) at 20 Hz, a ToF ring seeing nothing at 15 Hz.
+/// at its 10000-count baseline) at 20 Hz, a ToF ring seeing nothing at 15 Hz,
+/// as many taxels and zones as the input's calibration file declares.
 struct Feed {
     arm: Shared,
     kind: InputKind,
     buf: AlignedBuf,
     stamper: Stamper,
     last: Option<u64>,
+    /// Skin readings or ToF distances, one per taxel or zone.
+    readings: Vec<u16>,
+    /// ToF: statuses, and zones per sensor.
+    status: Vec<u8>,
+    zones_per_sensor: usize,
 }
 
 impl Subscriber for Feed {
@@ -58,9 +65,15 @@ impl Subscriber for Feed {
         let (s, ns) = (self.buf.spare(), tick * period);
         let n = match self.kind {
             InputKind::JointState => self.stamper.joint_state(s, ns, &arm.q, &arm.qdot),
-            // As many taxels and zones as configs/skins/panda.toml and configs/sensors/tof_ring.toml.
-            InputKind::Tactile => self.stamper.tactile(s, ns, &[10_000; 1196]),
-            InputKind::Tof => self.stamper.tof(s, ns, 8, 64, &[0; 512], &[255; 512]),
+            InputKind::Tactile => self.stamper.tactile(s, ns, &self.readings),
+            InputKind::Tof => self.stamper.tof(
+                s,
+                ns,
+                (self.readings.len() / self.zones_per_sensor.max(1)) as u16,
+                self.zones_per_sensor as u16,
+                &self.readings,
+                &self.status,
+            ),
             InputKind::Bytes => return Ok(false),
         };
         self.buf.set_len(n.expect("buffer sized for the message"));
@@ -115,21 +128,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ns: 0,
         commanded: false,
     }));
-    let feeds = runtime
-        .input_names()
-        .zip(runtime.input_kinds())
-        .enumerate()
-        .map(|(i, (_, kind))| {
-            let buf = AlignedBuf::with_capacity(runtime.input_message_len(i, 0));
-            Box::new(Feed {
-                arm: arm.clone(),
-                kind,
-                buf,
-                stamper: Stamper::new(1),
-                last: None,
-            }) as Box<dyn Subscriber>
-        });
-    let feeds = feeds.collect();
+    let link = |name: &str| runtime.model().link_index(name);
+    let mut feeds: Vec<Box<dyn Subscriber>> = Vec::new();
+    for (i, (name, kind)) in runtime.input_names().zip(runtime.input_kinds()).enumerate() {
+        let calibration = runtime.stack().inputs[name].calibration.as_deref();
+        let (readings, status, zones_per_sensor) = match (kind, calibration) {
+            (InputKind::Tactile, Some(path)) => {
+                let skin = SkinCalibration::load(path, &link)?;
+                (vec![skin.baseline(); skin.len()], Vec::new(), 0)
+            }
+            (InputKind::Tof, Some(path)) => {
+                let tof = TofCalibration::load(path, &link)?;
+                let per = tof.sensors().first().map_or(0, |s| s.zones * s.zones);
+                (
+                    vec![0; tof.total_zones()],
+                    vec![255; tof.total_zones()],
+                    per,
+                )
+            }
+            _ => (Vec::new(), Vec::new(), 0),
+        };
+        feeds.push(Box::new(Feed {
+            arm: arm.clone(),
+            kind,
+            buf: AlignedBuf::with_capacity(runtime.input_message_len(i, 0)),
+            stamper: Stamper::new(1),
+            last: None,
+            readings,
+            status,
+            zones_per_sensor,
+        }));
+    }
     let trigger = Box::new(OnState::new(Duration::from_secs(1)));
     let mut lp = ControlLoop::new(
         runtime,

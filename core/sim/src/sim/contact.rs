@@ -1,6 +1,7 @@
 //! Contact physics of the simulator: penetrations of taxels and of the
-//! arm's collision pieces (capsules, mesh hulls) into the compliant boxes (parry3d GJK/EPA), their joint torques
-//! through the point Jacobians, and capsule ray casts for the ToF model.
+//! arm's collision pieces (capsules, mesh hulls) into the compliant boxes
+//! (parry3d GJK/EPA), their joint torques through the point Jacobians, and
+//! capsule ray casts for the ToF model.
 
 use super::*;
 
