@@ -16,6 +16,16 @@ fn shipped_meshes() -> PathBuf {
     repo().join("configs/robots/franka_description/meshes/collision")
 }
 
+/// configs/robots/panda.urdf, base to TCP.
+fn shipped_panda() -> RobotModel {
+    RobotModel::from_urdf_file(
+        &repo().join("configs/robots/panda.urdf"),
+        "panda_link0",
+        "panda_tcp",
+    )
+    .unwrap()
+}
+
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("priostack-meshes-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -150,12 +160,7 @@ fn a_strangers_panda_urdf_finds_its_meshes_through_the_package_path_and_matches_
     assert!(err.contains("package_path"), "{err}");
 
     let theirs = public.body(&MeshSearch::new(vec![root.clone()])).unwrap();
-    let ours_model = RobotModel::from_urdf_file(
-        &repo().join("configs/robots/panda.urdf"),
-        "panda_link0",
-        "panda_tcp",
-    )
-    .unwrap();
+    let ours_model = shipped_panda();
     let ours = ours_model.body(&MeshSearch::default()).unwrap();
     // Every link of ours with a mesh has the same hull in theirs.
     assert_eq!(ours.hulls.len(), 9, "link0..link7 and the hand");
@@ -370,12 +375,7 @@ fn broken_and_hostile_mesh_files_are_clear_errors() {
 fn the_shipped_panda_hulls_are_the_meshes() {
     // Franka's collision meshes are convex: every vertex of each STL lies on
     // its hull (within the STL's f32 precision).
-    let model = RobotModel::from_urdf_file(
-        &repo().join("configs/robots/panda.urdf"),
-        "panda_link0",
-        "panda_tcp",
-    )
-    .unwrap();
+    let model = shipped_panda();
     let body = model.body(&MeshSearch::default()).unwrap();
     for (m, h) in model.collision_meshes().iter().zip(&body.hulls) {
         let file = MeshSearch::default()
