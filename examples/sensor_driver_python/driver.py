@@ -11,7 +11,7 @@ This demo "presses" a patch of taxels: from --press-after seconds on, taxels
 [--first, --first + --count) read --level counts above the baseline; all
 others read the baseline, with a little noise.
 
-    python3 driver.py --topic panda/skin --taxels 1196 --seconds 10
+    python3 driver.py --topic panda/skin --taxels 1140 --seconds 10
 """
 
 import argparse
@@ -65,7 +65,7 @@ def tactile_message(raw, sequence, publisher):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--topic", default="panda/skin")
-    ap.add_argument("--taxels", type=int, default=1196)
+    ap.add_argument("--taxels", type=int, default=1140)  # configs/skins/panda.toml
     ap.add_argument("--rate", type=float, default=20.0, help="frames per second")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--baseline", type=int, default=10000)

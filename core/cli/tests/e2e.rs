@@ -391,6 +391,21 @@ fn driver_frames_become_contacts_in_monitoring() {
     .unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
 
+    // As many taxels as the shipped skin calibration has.
+    let skin = {
+        use priostack_engine::perception::{CalibrationFile, SkinCalibration};
+        let model = priostack_engine::robot::RobotModel::from_urdf_file(
+            &repo().join("configs/robots/panda.urdf"),
+            "panda_link0",
+            "panda_tcp",
+        )
+        .unwrap();
+        SkinCalibration::load(&repo().join("configs/skins/panda.toml"), &|n| {
+            model.link_index(n)
+        })
+        .unwrap()
+    };
+    let taxels = skin.len().to_string();
     let mut driver = Command::new(&py);
     driver
         .arg(repo().join("examples/sensor_driver_python/driver.py"))
@@ -398,7 +413,7 @@ fn driver_frames_become_contacts_in_monitoring() {
             "--topic",
             &skin_topic,
             "--taxels",
-            "1196",
+            &taxels,
             "--seconds",
             "14",
         ])

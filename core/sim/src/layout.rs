@@ -166,22 +166,33 @@ fn patch(
     }
 }
 
-/// The simulated Panda skin: ≈590 taxels around the thick forearm capsule of
-/// panda_link5 and ≈600 on the hand body and fingers of panda_hand, on a
-/// 7.5 mm grid 4 mm outside the capsules, normals radial. (Franka's shell
-/// bulges past the capsules in places: 10 forearm and 46 hand taxels lie up
-/// to 3 and 10 mm inside it.)
-pub fn panda_skin_layout() -> Vec<PatchSpec> {
+/// The simulated Panda skin: ≈580 taxels around the thick forearm capsule of
+/// panda_link5 and ≈560 on the hand body and fingers of panda_hand, on a
+/// 7.5 mm grid 4 mm outside the capsules, normals radial; none inside the
+/// link's shell (`forearm_shell`, `hand_shell`: the links' collision hulls,
+/// link frames), which bulges past the capsules in places.
+pub fn panda_skin_layout(forearm_shell: &ConvexHull, hand_shell: &ConvexHull) -> Vec<PatchSpec> {
+    let outside =
+        |shell: &ConvexHull, p: &Vector3<f64>| !shell.within_local(&Point3::from(*p), 0.0);
     let [arm, wrist] = link5_capsules();
     let mut forearm = Vec::new();
     // Shifted towards the elbow (−z), clear of the thin wrist capsule.
-    cylinder(&arm, &[wrist], 11, -0.0125, |_| true, &mut forearm);
+    let on_forearm = |p: &Vector3<f64>| outside(forearm_shell, p);
+    cylinder(&arm, &[wrist], 11, -0.0125, on_forearm, &mut forearm);
 
     let [body, fingers] = hand_capsules();
     let mut hand = Vec::new();
     // The side of the hand body facing the flange (hand z < 0) is the mount.
-    cylinder(&body, &[fingers], 14, 0.0, |p| p.z >= 0.0, &mut hand);
-    cylinder(&fingers, &[body], 14, 0.0, |_| true, &mut hand);
+    let on_hand = |p: &Vector3<f64>| outside(hand_shell, p);
+    cylinder(
+        &body,
+        &[fingers],
+        14,
+        0.0,
+        |p| p.z >= 0.0 && on_hand(p),
+        &mut hand,
+    );
+    cylinder(&fingers, &[body], 14, 0.0, on_hand, &mut hand);
 
     let forearm = patch("forearm", "panda_link5", 0, &forearm);
     let hand = patch("hand", "panda_hand", forearm.taxels.len(), &hand);
@@ -199,8 +210,8 @@ fn vec3(v: &[f64]) -> String {
     format!("[{}, {}, {}]", num(v[0]), num(v[1]), num(v[2]))
 }
 
-/// The text of `configs/skins/panda.toml`.
-pub fn generate_panda_skin() -> String {
+/// The text of `configs/skins/panda.toml`, laid out by [`panda_skin_layout`].
+pub fn generate_panda_skin(forearm_shell: &ConvexHull, hand_shell: &ConvexHull) -> String {
     let mut s = String::new();
     s.push_str(
         "# Tactile skin of the simulated Panda (CySkin-like capacitive taxels).\n\
@@ -226,7 +237,7 @@ pub fn generate_panda_skin() -> String {
         "counts_per_newton = {:?}",
         crate::sim::SKIN_COUNTS_PER_NEWTON
     );
-    for p in panda_skin_layout() {
+    for p in panda_skin_layout(forearm_shell, hand_shell) {
         let _ = writeln!(s, "\n[[patch]]");
         let _ = writeln!(s, "name = \"{}\"", p.name);
         let _ = writeln!(s, "link = \"{}\"", p.link);
@@ -351,7 +362,10 @@ mod tests {
 
     #[test]
     fn skin_file_matches_generator() {
-        check_drift("configs/skins/panda.toml", &generate_panda_skin());
+        check_drift(
+            "configs/skins/panda.toml",
+            &generate_panda_skin(&shell("panda_link5"), &shell("panda_hand")),
+        );
     }
 
     #[test]
@@ -364,7 +378,7 @@ mod tests {
 
     #[test]
     fn skin_counts_and_geometry() {
-        let patches = panda_skin_layout();
+        let patches = panda_skin_layout(&shell("panda_link5"), &shell("panda_hand"));
         let forearm = &patches[0];
         let hand = &patches[1];
         assert!(
@@ -373,7 +387,7 @@ mod tests {
             forearm.taxels.len()
         );
         assert!(
-            (580..=620).contains(&hand.taxels.len()),
+            (540..=620).contains(&hand.taxels.len()),
             "{}",
             hand.taxels.len()
         );
@@ -387,7 +401,15 @@ mod tests {
         let mut next_id = 0;
         for p in &patches {
             let cs = caps(&p.link);
+            let hull = shell(&p.link);
             for t in &p.taxels {
+                // Never inside the arm's shell (parry's own point test).
+                assert!(
+                    !hull.shape().contains_local_point(&t.position),
+                    "taxel {} inside the {} shell",
+                    t.id,
+                    p.link
+                );
                 assert_eq!(t.id, next_id);
                 next_id += 1;
                 assert!((t.normal.norm() - 1.0).abs() < 1e-12);
@@ -435,19 +457,23 @@ mod tests {
         assert!(four * 2 > all.len(), "most taxels are interior grid points");
     }
 
-    /// panda_link3's collision hull, from the shipped URDF and meshes.
-    fn link3_shell() -> ConvexHull {
+    /// The collision hull of `link`, from the shipped URDF and meshes.
+    fn shell(link: &str) -> ConvexHull {
         let model = priostack_engine::robot::RobotModel::from_urdf_file(
             &repo_file("configs/robots/panda.urdf"),
             "panda_link0",
             "panda_tcp",
         )
         .unwrap();
-        let link3 = model.link_index("panda_link3").unwrap();
+        let l = model.link_index(link).unwrap();
         let body = model
             .body(&priostack_engine::robot::MeshSearch::default())
             .unwrap();
-        body.hulls.into_iter().find(|h| h.link == link3).unwrap()
+        body.hulls.into_iter().find(|h| h.link == l).unwrap()
+    }
+
+    fn link3_shell() -> ConvexHull {
+        shell("panda_link3")
     }
 
     #[test]
