@@ -66,11 +66,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let path = args.target.stack.display().to_string();
     let stack = Stack::load(&args.target.stack)?;
     let runtime = priostack_plugin_host::runtime(stack)?;
-    let mut io = Endpoints::new(
-        "priostack-run",
-        &args.zenoh,
-        runtime.stack().zenoh.config.as_deref(),
-    )?;
+    let mut io = Endpoints::for_stack("priostack-run", &args.zenoh, runtime.stack())?;
     let rate = runtime.stack().robot.rate_hz;
     let (lp, plant) = if args.in_process {
         let plant = args.target.world.plant(&runtime)?;
@@ -162,19 +158,47 @@ pub fn run(args: &RunArgs) -> Result<()> {
             }
         );
     }
-    for p in lp.ports() {
+    let mut ports = serde_json::Map::new();
+    for (p, name) in lp.ports().iter().zip(lp.runtime().input_names()) {
         let s = p.stats();
+        let refusal = p.last_refusal();
         if s.undecodable > 0 || s.errors > 0 {
             println!(
-                "input on `{}`: {} refused messages ({}), {} transport errors",
+                "input on `{}`: {} undecodable messages ({}), {} transport errors",
                 p.topic(),
                 s.undecodable,
                 p.last_error().map(|e| e.to_string()).unwrap_or_default(),
                 s.errors
             );
         }
+        if s.transport.refused > 0 || s.duplicates > 0 {
+            println!(
+                "input on `{}`: {} messages refused by the transport{}, {} duplicates discarded",
+                p.topic(),
+                s.transport.refused,
+                refusal
+                    .as_ref()
+                    .map(|r| format!(" (last: {r})"))
+                    .unwrap_or_default(),
+                s.duplicates
+            );
+        }
+        ports.insert(
+            name.to_owned(),
+            serde_json::json!({
+                "topic": p.topic(),
+                "received": s.transport.received,
+                "overwritten": s.transport.overwritten,
+                "refused": s.transport.refused,
+                "last_refusal": refusal,
+                "undecodable": s.undecodable,
+                "last_undecodable": p.last_error().map(|e| e.to_string()),
+                "duplicates": s.duplicates,
+                "errors": s.errors,
+            }),
+        );
     }
-    report(args, lp.runtime(), &summary, monitor.as_ref())?;
+    report(args, lp.runtime(), &summary, monitor.as_ref(), ports)?;
     crate::exit::of_runtime(lp.runtime(), summary.end == LoopEnd::Requested)
 }
 
@@ -186,10 +210,10 @@ fn transport_ports(runtime: &Runtime, io: &mut Endpoints, path: &str) -> Result<
     for (i, name) in runtime.input_names().enumerate() {
         let section = &stack.inputs[name];
         subs.push(
-            io.subscriber(
-                section.transport,
-                &section.topic,
+            io.input(
+                section,
                 runtime.input_message_len(i, priostack_engine::cycle::MAX_OPAQUE_BYTES),
+                runtime.model().joint_names(),
             )
             .with_context(|| format!("{path}: input `{name}`"))?,
         );
@@ -238,6 +262,20 @@ fn start_monitoring(
     }
     let (tx, rx) = monitor::channel(runtime, stack.monitor.rate_hz, 8);
     let session = io.session()?.clone();
+    // On a ROS 2 graph the states also go to `[ros2] monitor_topic` as
+    // std_msgs/msg/String, for `ros2 topic echo` (from the monitor thread).
+    let tap = match io.ros2_monitor()? {
+        None => tap,
+        Some(mut ros) => {
+            let mut rest = tap;
+            Some(Box::new(move |v: &serde_json::Value| {
+                let _ = ros.publish(&v.to_string());
+                if let Some(t) = rest.as_mut() {
+                    t(v);
+                }
+            }) as crate::monitor_server::StateTap)
+        }
+    };
     let server = MonitorServer::start(
         session,
         &stack.monitor.key_prefix,
@@ -255,6 +293,7 @@ fn report(
     rt: &Runtime,
     s: &LoopSummary,
     monitor: Option<&MonitorCounters>,
+    ports: serde_json::Map<String, serde_json::Value>,
 ) -> Result<()> {
     let done = s.end == priostack_engine::control::LoopEnd::Done;
     let stats = &s.stats.cycle;
@@ -313,6 +352,7 @@ fn report(
             },
             "deadline_misses": s.stats.overruns,
             "sample_age_ms": ages,
+            "inputs": ports,
             "end": s.end.as_str(),
             "status": format!("{:?}", rt.status()),
             "done": done,
@@ -322,6 +362,7 @@ fn report(
                 "bad_outputs": f.bad_outputs,
                 "stale_cycles": f.stale_cycles,
                 "rejected_samples": f.rejected_samples,
+                "last_fault": rt.last_fault().map(|f| rt.describe_fault(&f)),
             },
             "monitor": {"sent": sent, "dropped": dropped},
             "scheduling": crate::realtime::policy(),

@@ -709,3 +709,6 @@ fn hostile_clients(prefix: &str, endpoint: &str, run: Running) -> (Output, Clien
     };
     (out, counts)
 }
+
+#[path = "e2e/ros2.rs"]
+mod ros2;

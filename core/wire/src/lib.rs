@@ -260,6 +260,16 @@ impl Stamper {
         Stamper { publisher, next: 1 }
     }
 
+    /// A stamper whose next message gets `sequence`: for a transport that
+    /// carries the publisher's run and sequence in its own metadata (ROS 2's
+    /// attachment) and rebuilds the header from them.
+    pub fn resume(publisher: u32, sequence: u64) -> Stamper {
+        Stamper {
+            publisher,
+            next: sequence,
+        }
+    }
+
     /// A publisher id unlikely to repeat across restarts (time and pid mixed).
     pub fn fresh_id() -> u32 {
         let t = now_ns();
@@ -580,6 +590,7 @@ impl AlignedBuf {
 }
 
 pub mod port;
+pub mod ros2_names;
 
 #[cfg(test)]
 mod tests;

@@ -56,7 +56,7 @@ pub fn run<T: TransportUnderTest>(make: impl FnOnce() -> T) {
         .and_then(|v| v.parse().ok())
         .unwrap_or(1);
     let tut = make();
-    let mut p = tut.publisher(&topic, LEN);
+    let mut p = tut.publisher(&topic, LEN, wire::MsgType::Bytes);
     tut.settle();
     let mut s = Stamper::new(id);
     println!("ready");

@@ -31,10 +31,23 @@ pub const TAXELS: usize = 64;
 pub trait TransportUnderTest {
     /// For messages.
     fn name(&self) -> &'static str;
-    /// A publisher on `topic`.
-    fn publisher(&self, topic: &str, max_len: usize) -> Box<dyn Publisher>;
-    /// A subscriber on `topic`.
-    fn subscriber(&self, topic: &str, max_len: usize, depth: usize) -> Box<dyn Subscriber>;
+    /// A publisher on `topic` for messages of type `kind` (a typed
+    /// transport, ROS 2, declares the topic's type; the others ignore it).
+    fn publisher(&self, topic: &str, max_len: usize, kind: MsgType) -> Box<dyn Publisher>;
+    /// A subscriber on `topic`, for an input of type `kind`.
+    fn subscriber(
+        &self,
+        topic: &str,
+        max_len: usize,
+        depth: usize,
+        kind: MsgType,
+    ) -> Box<dyn Subscriber>;
+    /// Whether the subscriber's message carries the publisher's own run id
+    /// ([`wire::Header::publisher`]); ROS 2 derives it from the publisher's
+    /// GID instead, so only a change of run is preserved.
+    fn keeps_publisher_id(&self) -> bool {
+        true
+    }
     /// Let discovery happen after ports were created (default: nothing).
     fn settle(&self) {}
     /// Whether [`Subscriber::current`] is the transport's own memory (shared
@@ -165,8 +178,8 @@ fn assert_increasing(topic: &str, seen: &[(u64, u64)]) {
 /// surfaces the newest on the first poll and counts the k-1 others.
 pub fn latest_sample(tut: &dyn TransportUnderTest) {
     let topic = unique_topic(tut, "latest");
-    let sub = tut.subscriber(&topic, TACTILE_LEN, 8);
-    let mut p = tut.publisher(&topic, TACTILE_LEN);
+    let sub = tut.subscriber(&topic, TACTILE_LEN, 8, MsgType::Tactile);
+    let mut p = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     tut.settle();
     let mut port = tactile_port(sub);
     let mut s = Stamper::new(7);
@@ -198,8 +211,8 @@ pub fn latest_sample(tut: &dyn TransportUnderTest) {
 /// unchanged, message after message.
 pub fn sequence_preserved(tut: &dyn TransportUnderTest) {
     let topic = unique_topic(tut, "sequence");
-    let sub = tut.subscriber(&topic, TACTILE_LEN, 4);
-    let mut p = tut.publisher(&topic, TACTILE_LEN);
+    let sub = tut.subscriber(&topic, TACTILE_LEN, 4, MsgType::Tactile);
+    let mut p = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     tut.settle();
     let mut port = tactile_port(sub);
     let mut s = Stamper::new(11);
@@ -214,7 +227,10 @@ pub fn sequence_preserved(tut: &dyn TransportUnderTest) {
             "{topic}"
         );
         let h = wire::header(port.peek().expect("bytes")).expect("header");
-        assert_eq!((h.publisher, h.sequence), (11, k));
+        assert_eq!(h.sequence, k, "{topic}");
+        if tut.keeps_publisher_id() {
+            assert_eq!(h.publisher, 11, "{topic}");
+        }
     }
     assert_eq!(port.stats().undecodable, 0);
 }
@@ -222,8 +238,8 @@ pub fn sequence_preserved(tut: &dyn TransportUnderTest) {
 /// A tactile message on a ToF port is refused: `WrongType`, no sample.
 pub fn type_mismatch_refused(tut: &dyn TransportUnderTest) {
     let topic = unique_topic(tut, "mismatch");
-    let sub = tut.subscriber(&topic, TACTILE_LEN, 4);
-    let mut p = tut.publisher(&topic, TACTILE_LEN);
+    let sub = tut.subscriber(&topic, TACTILE_LEN, 4, MsgType::Tof);
+    let mut p = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     tut.settle();
     let mut port = InputPort::new(sub, MsgType::Tof, 0);
     let mut s = Stamper::new(3);
@@ -251,9 +267,9 @@ pub fn type_mismatch_refused(tut: &dyn TransportUnderTest) {
 /// picked up by the same subscriber, with sequences still increasing.
 pub fn publisher_restart(tut: &dyn TransportUnderTest) {
     let topic = unique_topic(tut, "restart");
-    let sub = tut.subscriber(&topic, TACTILE_LEN, 4);
+    let sub = tut.subscriber(&topic, TACTILE_LEN, 4, MsgType::Tactile);
     let mut port = tactile_port(sub);
-    let mut a = tut.publisher(&topic, TACTILE_LEN);
+    let mut a = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     tut.settle();
     let mut sa = Stamper::new(100);
     for k in 1..=3 {
@@ -261,8 +277,11 @@ pub fn publisher_restart(tut: &dyn TransportUnderTest) {
     }
     poll_until_frame(&mut port, 3);
     let before = port.sample().expect("sample").sequence;
+    let run_a = wire::header(port.peek().expect("bytes"))
+        .expect("header")
+        .publisher;
     drop(a);
-    let mut b = tut.publisher(&topic, TACTILE_LEN);
+    let mut b = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     tut.settle();
     let mut sb = Stamper::new(200);
     // Frames of the new run: 10, 11 (sequences 1, 2 in their header).
@@ -271,7 +290,12 @@ pub fn publisher_restart(tut: &dyn TransportUnderTest) {
     let after = port.sample().expect("sample").sequence;
     assert!(after > before, "{topic}: {after} after {before}");
     let h = wire::header(port.peek().expect("bytes")).expect("header");
-    assert_eq!((h.publisher, h.sequence), (200, 1));
+    assert_eq!(h.sequence, 1, "{topic}");
+    if tut.keeps_publisher_id() {
+        assert_eq!(h.publisher, 200, "{topic}");
+    } else {
+        assert_ne!(h.publisher, run_a, "{topic}: the new run has a new id");
+    }
     send_tactile(b.as_mut(), &mut sb, 11);
     poll_until_frame(&mut port, 11);
     assert_eq!(port.sample().expect("sample").sequence, after + 1);
@@ -282,13 +306,13 @@ pub fn publisher_restart(tut: &dyn TransportUnderTest) {
 /// later ones, never an older one; then it receives new ones.
 pub fn late_joiner(tut: &dyn TransportUnderTest) {
     let topic = unique_topic(tut, "late");
-    let mut p = tut.publisher(&topic, TACTILE_LEN);
+    let mut p = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     let mut s = Stamper::new(5);
     const K: u64 = 4;
     for k in 1..=K {
         send_tactile(p.as_mut(), &mut s, k);
     }
-    let sub = tut.subscriber(&topic, TACTILE_LEN, 4);
+    let sub = tut.subscriber(&topic, TACTILE_LEN, 4, MsgType::Tactile);
     tut.settle();
     let mut port = tactile_port(sub);
     // Whatever arrived without new publishing must be frame K.
@@ -320,8 +344,8 @@ pub fn oversized_refused(tut: &dyn TransportUnderTest) {
     let topic = unique_topic(tut, "oversized");
     const SUB_MAX: usize = wire::bytes_len(64);
     const PUB_MAX: usize = wire::bytes_len(128);
-    let sub = tut.subscriber(&topic, SUB_MAX, 4);
-    let mut p = tut.publisher(&topic, PUB_MAX);
+    let sub = tut.subscriber(&topic, SUB_MAX, 4, MsgType::Bytes);
+    let mut p = tut.publisher(&topic, PUB_MAX, MsgType::Bytes);
     tut.settle();
     let mut port = InputPort::new(sub, MsgType::Bytes, 0);
     let mut called = false;
@@ -375,8 +399,8 @@ pub fn zero_copy(tut: &dyn TransportUnderTest) {
         return;
     }
     let topic = unique_topic(tut, "zerocopy");
-    let sub = tut.subscriber(&topic, TACTILE_LEN, 2);
-    let mut p = tut.publisher(&topic, TACTILE_LEN);
+    let sub = tut.subscriber(&topic, TACTILE_LEN, 2, MsgType::Tactile);
+    let mut p = tut.publisher(&topic, TACTILE_LEN, MsgType::Tactile);
     tut.settle();
     let mut port = tactile_port(sub);
     let mut s = Stamper::new(1);
@@ -449,7 +473,7 @@ pub fn killed_publisher(tut: &dyn TransportUnderTest) {
         return;
     };
     let topic = unique_topic(tut, "killed");
-    let sub = tut.subscriber(&topic, child::LEN, 4);
+    let sub = tut.subscriber(&topic, child::LEN, 4, MsgType::Bytes);
     let mut port = InputPort::new(sub, MsgType::Bytes, 0);
     let mut st = Staleness {
         last_seq: None,
@@ -487,7 +511,9 @@ pub fn killed_publisher(tut: &dyn TransportUnderTest) {
         "{topic}: the sequence continues across the restart"
     );
     let h = wire::header(port.peek().expect("bytes")).expect("header");
-    assert_eq!(h.publisher, 22, "{topic}: the new run is the one received");
+    if tut.keeps_publisher_id() {
+        assert_eq!(h.publisher, 22, "{topic}: the new run is the one received");
+    }
     assert_eq!(port.stats().duplicates, 0);
     assert_eq!(port.stats().errors, 0);
     child::kill(second);

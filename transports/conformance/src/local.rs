@@ -9,6 +9,7 @@
 //! on a network with nobody listening.
 
 use crate::TransportUnderTest;
+use priostack_wire::MsgType;
 use priostack_wire::port::local::{self, LocalPublisher, LocalSubscriber};
 use priostack_wire::port::{Fill, PortInfo, Publisher, SendError, Subscriber};
 use std::collections::HashMap;
@@ -82,7 +83,7 @@ impl TransportUnderTest for LocalTransport {
         "local"
     }
 
-    fn publisher(&self, topic: &str, max_len: usize) -> Box<dyn Publisher> {
+    fn publisher(&self, topic: &str, max_len: usize, _kind: MsgType) -> Box<dyn Publisher> {
         self.with_topic(topic, max_len, DEFAULT_DEPTH, |t| {
             Box::new(Handle {
                 inner: t.publisher.clone(),
@@ -92,7 +93,13 @@ impl TransportUnderTest for LocalTransport {
         })
     }
 
-    fn subscriber(&self, topic: &str, max_len: usize, depth: usize) -> Box<dyn Subscriber> {
+    fn subscriber(
+        &self,
+        topic: &str,
+        max_len: usize,
+        depth: usize,
+        _kind: MsgType,
+    ) -> Box<dyn Subscriber> {
         self.with_topic(topic, max_len, depth, |t| {
             *t.subscribed.lock().expect("poisoned") = true;
             Box::new(t.subscriber.take().expect("one subscriber per local topic"))

@@ -28,11 +28,17 @@ impl TransportUnderTest for Iox2 {
         "iceoryx2"
     }
 
-    fn publisher(&self, topic: &str, max_len: usize) -> Box<dyn Publisher> {
+    fn publisher(&self, topic: &str, max_len: usize, _kind: MsgType) -> Box<dyn Publisher> {
         Box::new(Iox2Publisher::open(&self.node, topic, max_len).expect("iceoryx2 publisher"))
     }
 
-    fn subscriber(&self, topic: &str, max_len: usize, depth: usize) -> Box<dyn Subscriber> {
+    fn subscriber(
+        &self,
+        topic: &str,
+        max_len: usize,
+        depth: usize,
+        _kind: MsgType,
+    ) -> Box<dyn Subscriber> {
         Box::new(
             Iox2Subscriber::open(&self.node, topic, max_len, depth).expect("iceoryx2 subscriber"),
         )

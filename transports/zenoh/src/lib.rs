@@ -215,22 +215,107 @@ struct Handoff {
 // SAFETY: the slots are only accessed through the triple-buffer protocol:
 // the writer touches only the slot whose index it owns, the reader only the
 // one it owns, and ownership of the third changes hands through the atomic
-// swap of `back` (AcqRel), which also publishes the slot's contents. The
-// writer is one at a time (zenoh serialises a `callback_mut`).
+// swap of `back` (AcqRel), which also publishes the slot's contents. There
+// is one writer (`LatestWriter` is not `Clone` and `write` takes `&mut`).
 unsafe impl Sync for Handoff {}
 
-impl Handoff {
-    fn new(capacity: usize) -> Handoff {
-        let slot = || Slot {
-            buf: UnsafeCell::new(AlignedBuf::with_capacity(capacity)),
+/// The writing half of a triple buffer (lives in a zenoh callback).
+pub struct LatestWriter {
+    handoff: Arc<Handoff>,
+    write: u8,
+}
+
+/// The reading half of a triple buffer (owned by a [`Subscriber`]): the
+/// newest finished message, taken without waiting or allocating.
+pub struct LatestReader {
+    handoff: Arc<Handoff>,
+    read: u8,
+    has: bool,
+}
+
+/// A triple buffer of three preallocated 8-byte-aligned buffers of
+/// `capacity` bytes: what a callback subscriber hands the cycle through.
+/// `priostack-ros2` decodes into the same buffers.
+pub fn latest(capacity: usize) -> (LatestWriter, LatestReader) {
+    let slot = || Slot {
+        buf: UnsafeCell::new(AlignedBuf::with_capacity(capacity)),
+    };
+    let handoff = Arc::new(Handoff {
+        slots: [slot(), slot(), slot()],
+        // Writer starts with 0, reader with 1, the middle is 2.
+        back: AtomicU8::new(2),
+        received: AtomicU64::new(0),
+        overwritten: AtomicU64::new(0),
+        refused: AtomicU64::new(0),
+    });
+    (
+        LatestWriter {
+            handoff: handoff.clone(),
+            write: 0,
+        },
+        LatestReader {
+            handoff,
+            read: 1,
+            has: false,
+        },
+    )
+}
+
+impl LatestWriter {
+    /// Count one message taken off the transport and let `fill` write it
+    /// into the writer's buffer (its whole capacity): `Some(len)` hands the
+    /// first `len` bytes to the reader, `None` refuses the message (counted;
+    /// the reader keeps what it had).
+    pub fn write(&mut self, fill: impl FnOnce(&mut [u8]) -> Option<usize>) -> bool {
+        let h = &self.handoff;
+        h.received.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: slot `write` is owned by this writer (see `Handoff`).
+        let buf = unsafe { &mut *h.slots[usize::from(self.write)].buf.get() };
+        let Some(len) = fill(buf.spare()) else {
+            h.refused.fetch_add(1, Ordering::Relaxed);
+            return false;
         };
-        Handoff {
-            slots: [slot(), slot(), slot()],
-            // Writer starts with 0, reader with 1, the middle is 2.
-            back: AtomicU8::new(2),
-            received: AtomicU64::new(0),
-            overwritten: AtomicU64::new(0),
-            refused: AtomicU64::new(0),
+        buf.set_len(len);
+        let old = h.back.swap(self.write | FRESH, Ordering::AcqRel);
+        if old & FRESH != 0 {
+            h.overwritten.fetch_add(1, Ordering::Relaxed);
+        }
+        self.write = old & INDEX;
+        true
+    }
+}
+
+impl LatestReader {
+    /// Take the newest finished message, if one arrived since the last call.
+    pub fn poll(&mut self) -> bool {
+        if self.handoff.back.load(Ordering::Relaxed) & FRESH == 0 {
+            return false;
+        }
+        // Only the writer sets FRESH and only this reader clears it, so the
+        // swapped-out value is the fresh buffer.
+        let old = self.handoff.back.swap(self.read, Ordering::AcqRel);
+        self.read = old & INDEX;
+        self.has = true;
+        true
+    }
+
+    /// The message taken by the last successful [`LatestReader::poll`].
+    pub fn current(&self) -> Option<&[u8]> {
+        if !self.has {
+            return None;
+        }
+        // SAFETY: slot `read` is owned by this reader until the next `poll`
+        // (which needs `&mut self`); the writer never touches it meanwhile.
+        let buf = unsafe { &*self.handoff.slots[usize::from(self.read)].buf.get() };
+        Some(buf.as_bytes())
+    }
+
+    /// Received, overwritten and refused counts.
+    pub fn stats(&self) -> SubscriberStats {
+        SubscriberStats {
+            received: self.handoff.received.load(Ordering::Relaxed),
+            overwritten: self.handoff.overwritten.load(Ordering::Relaxed),
+            refused: self.handoff.refused.load(Ordering::Relaxed),
         }
     }
 }
@@ -238,9 +323,7 @@ impl Handoff {
 /// Subscribing end of a zenoh key.
 pub struct ZSubscriber {
     topic: String,
-    handoff: Arc<Handoff>,
-    read: u8,
-    has: bool,
+    latest: LatestReader,
     _sub: zenoh::pubsub::Subscriber<()>,
 }
 
@@ -252,34 +335,24 @@ impl ZSubscriber {
         key: &str,
         max_len: usize,
     ) -> Result<ZSubscriber, ZenohError> {
-        let handoff = Arc::new(Handoff::new(max_len));
-        let w = handoff.clone();
-        let mut write: u8 = 0;
+        let (mut writer, latest) = latest(max_len);
         let sub = session
             .declare_subscriber(key.to_owned())
             .callback_mut(move |sample: zenoh::sample::Sample| {
                 let payload = sample.payload();
-                w.received.fetch_add(1, Ordering::Relaxed);
-                let len = payload.len();
-                // SAFETY: slot `write` is owned by this writer (see `Handoff`).
-                let buf = unsafe { &mut *w.slots[usize::from(write)].buf.get() };
-                if len > max_len {
-                    w.refused.fetch_add(1, Ordering::Relaxed);
-                    return;
-                }
-                let dst = buf.spare();
-                let mut at = 0;
-                // Usually one slice; a fragmented message has several.
-                for s in payload.slices() {
-                    dst[at..at + s.len()].copy_from_slice(s);
-                    at += s.len();
-                }
-                buf.set_len(len);
-                let old = w.back.swap(write | FRESH, Ordering::AcqRel);
-                if old & FRESH != 0 {
-                    w.overwritten.fetch_add(1, Ordering::Relaxed);
-                }
-                write = old & INDEX;
+                writer.write(|dst| {
+                    let len = payload.len();
+                    if len > max_len {
+                        return None;
+                    }
+                    let mut at = 0;
+                    // Usually one slice; a fragmented message has several.
+                    for s in payload.slices() {
+                        dst[at..at + s.len()].copy_from_slice(s);
+                        at += s.len();
+                    }
+                    Some(len)
+                });
             })
             .wait()
             .map_err(|e| ZenohError::Declare {
@@ -289,9 +362,7 @@ impl ZSubscriber {
             })?;
         Ok(ZSubscriber {
             topic: key.to_owned(),
-            handoff,
-            read: 1,
-            has: false,
+            latest,
             _sub: sub,
         })
     }
@@ -299,33 +370,15 @@ impl ZSubscriber {
 
 impl Subscriber for ZSubscriber {
     fn poll(&mut self) -> Result<bool, RecvError> {
-        if self.handoff.back.load(Ordering::Relaxed) & FRESH == 0 {
-            return Ok(false);
-        }
-        // Only the writer sets FRESH and only this reader clears it, so the
-        // swapped-out value is the fresh buffer.
-        let old = self.handoff.back.swap(self.read, Ordering::AcqRel);
-        self.read = old & INDEX;
-        self.has = true;
-        Ok(true)
+        Ok(self.latest.poll())
     }
 
     fn current(&self) -> Option<&[u8]> {
-        if !self.has {
-            return None;
-        }
-        // SAFETY: slot `read` is owned by this reader until the next `poll`
-        // (which needs `&mut self`); the writer never touches it meanwhile.
-        let buf = unsafe { &*self.handoff.slots[usize::from(self.read)].buf.get() };
-        Some(buf.as_bytes())
+        self.latest.current()
     }
 
     fn stats(&self) -> SubscriberStats {
-        SubscriberStats {
-            received: self.handoff.received.load(Ordering::Relaxed),
-            overwritten: self.handoff.overwritten.load(Ordering::Relaxed),
-            refused: self.handoff.refused.load(Ordering::Relaxed),
-        }
+        self.latest.stats()
     }
 
     fn topic(&self) -> &str {

@@ -5,6 +5,7 @@
 //! process.
 
 use priostack_transport_conformance::{TransportUnderTest, conformance_suite, wait_until};
+use priostack_wire::MsgType;
 use priostack_wire::port::{Publisher, Subscriber};
 use priostack_zenoh::{
     ZPublisher, ZSubscriber, ZenohConfig, loopback_pair_with_endpoint, open_session,
@@ -54,11 +55,17 @@ impl TransportUnderTest for Zenoh {
         "zenoh"
     }
 
-    fn publisher(&self, topic: &str, max_len: usize) -> Box<dyn Publisher> {
+    fn publisher(&self, topic: &str, max_len: usize, _kind: MsgType) -> Box<dyn Publisher> {
         Box::new(ZPublisher::open(&self.pubs, topic, max_len).expect("zenoh publisher"))
     }
 
-    fn subscriber(&self, topic: &str, max_len: usize, _depth: usize) -> Box<dyn Subscriber> {
+    fn subscriber(
+        &self,
+        topic: &str,
+        max_len: usize,
+        _depth: usize,
+        _kind: MsgType,
+    ) -> Box<dyn Subscriber> {
         Box::new(ZSubscriber::open(&self.subs, topic, max_len).expect("zenoh subscriber"))
     }
 

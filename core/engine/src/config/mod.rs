@@ -80,6 +80,9 @@ pub enum Transport {
     Iceoryx2,
     /// Network (and monitoring).
     Zenoh,
+    /// A ROS 2 graph over rmw_zenoh (`[ros2]`, `docs/ROS2.md`): topics are
+    /// ROS 2 names, messages ROS 2 types.
+    Ros2,
 }
 
 impl Transport {
@@ -89,6 +92,7 @@ impl Transport {
             Transport::Sim => "sim",
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Zenoh => "zenoh",
+            Transport::Ros2 => "ros2",
         }
     }
 }
@@ -448,6 +452,49 @@ pub struct ZenohSection {
     pub config: Option<PathBuf>,
 }
 
+/// rmw_zenoh's router endpoint (`ros2 run rmw_zenoh_cpp rmw_zenohd`).
+pub const DEFAULT_ROS2_ROUTER: &str = "tcp/127.0.0.1:7447";
+/// Where the stop flag goes (`std_msgs/msg/Bool`).
+pub const DEFAULT_ROS2_STOP_TOPIC: &str = "/priostack/stopping";
+/// Where the monitoring JSON goes (`std_msgs/msg/String`).
+pub const DEFAULT_ROS2_MONITOR_TOPIC: &str = "/priostack/monitor";
+
+/// `[ros2]`: how the `ros2` transport joins a ROS 2 graph (`docs/ROS2.md`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ros2Section {
+    /// `ROS_DOMAIN_ID`; `None` = the environment's, else 0.
+    pub domain_id: Option<u32>,
+    /// The router endpoint to connect to.
+    pub router: String,
+    /// `"client"` (default) or `"peer"`.
+    pub mode: String,
+    /// Node name.
+    pub node: String,
+    /// Node namespace (`""` = root).
+    pub namespace: String,
+    /// Attachment layout: `"current"` (rmw_zenoh ≥ 0.2.4) or `"jazzy_0_2_3"`.
+    pub attachment: String,
+    /// Stop flag topic.
+    pub stop_topic: String,
+    /// Monitoring JSON topic (when `[monitor]` is enabled).
+    pub monitor_topic: String,
+}
+
+impl Default for Ros2Section {
+    fn default() -> Self {
+        Ros2Section {
+            domain_id: None,
+            router: DEFAULT_ROS2_ROUTER.to_owned(),
+            mode: "client".to_owned(),
+            node: "priostack".to_owned(),
+            namespace: String::new(),
+            attachment: "current".to_owned(),
+            stop_topic: DEFAULT_ROS2_STOP_TOPIC.to_owned(),
+            monitor_topic: DEFAULT_ROS2_MONITOR_TOPIC.to_owned(),
+        }
+    }
+}
+
 /// A loaded and validated stack file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stack {
@@ -477,6 +524,16 @@ pub struct Stack {
     pub monitor: MonitorSection,
     /// `[zenoh]`.
     pub zenoh: ZenohSection,
+    /// `[ros2]` (defaults when absent).
+    pub ros2: Ros2Section,
+}
+
+impl Stack {
+    /// Whether any input or the output uses the `ros2` transport.
+    pub fn uses_ros2(&self) -> bool {
+        self.output.transport == Transport::Ros2
+            || self.inputs.values().any(|i| i.transport == Transport::Ros2)
+    }
 }
 
 impl Stack {

@@ -32,6 +32,8 @@ pub(super) struct RawStack {
     pub zenoh: Option<Spanned<RawZenoh>>,
     #[serde(default)]
     pub plugins: Option<Spanned<RawIsolation>>,
+    #[serde(default)]
+    pub ros2: Option<Spanned<RawRos2>>,
 }
 
 #[derive(Deserialize, Debug)]
@@ -137,4 +139,17 @@ pub(super) struct RawMonitor {
 #[serde(deny_unknown_fields)]
 pub(super) struct RawZenoh {
     pub config: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize, Debug)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRos2 {
+    pub domain_id: Option<Spanned<i64>>,
+    pub router: Option<Spanned<String>>,
+    pub mode: Option<Spanned<String>>,
+    pub node: Option<Spanned<String>>,
+    pub namespace: Option<Spanned<String>>,
+    pub attachment: Option<Spanned<String>>,
+    pub stop_topic: Option<Spanned<String>>,
+    pub monitor_topic: Option<Spanned<String>>,
 }

@@ -167,6 +167,8 @@ pub struct CycleView<'a> {
     pub samples: &'a [Option<InputSample<'a>>],
     /// What the loop measured so far, this cycle included.
     pub stats: &'a LoopStats,
+    /// Every input's port (its counters), in the runtime's input order.
+    pub ports: &'a [InputPort],
 }
 
 /// Something attached to a loop: called around every cycle on the control
@@ -347,6 +349,8 @@ impl ControlLoop {
                     timeout,
                     last: port
                         .last_error()
+                        .map(|e| e.to_string())
+                        .or_else(|| port.last_refusal())
                         .map(|e| format!(" (last message refused: {e})"))
                         .unwrap_or_default(),
                 });
@@ -441,6 +445,7 @@ impl ControlLoop {
             q,
             samples: &samples[..n],
             stats: &self.stats,
+            ports: &self.ports,
         };
         for h in &mut self.hooks {
             h.after_cycle(&view);

@@ -13,6 +13,7 @@
 use crate::control::{AgeSummary, CycleView, Hook, SampleAges};
 pub use crate::cycle::Names;
 use crate::cycle::{CycleStats, Fault, Faults, Runtime, Status, TaskReport};
+use crate::io::{InputPort, PortStats};
 use priostack_abi::{PsContact, PsObstacle};
 use serde_json::{Value, json};
 use std::sync::Arc;
@@ -81,6 +82,9 @@ pub struct Snapshot {
     /// Sample ages per input at command publication (empty when the
     /// snapshot did not come from a control loop).
     pub ages: Vec<AgeSummary>,
+    /// Port counters per input (transport received / overwritten /
+    /// refused, undecodable, duplicates; empty outside a control loop).
+    pub ports: Vec<PortStats>,
     /// Contacts (input index, contact), at most [`MAX_LISTED`] per input.
     pub contacts: Vec<(usize, PsContact)>,
     /// Obstacles (input index, obstacle), at most [`MAX_LISTED`] per input.
@@ -110,6 +114,7 @@ impl Snapshot {
             tasks: Vec::with_capacity(rt.task_names().count()),
             stale: Vec::with_capacity(inputs),
             ages: Vec::with_capacity(inputs),
+            ports: Vec::with_capacity(inputs),
             contacts: Vec::with_capacity(MAX_LISTED * inputs),
             obstacles: Vec::with_capacity(MAX_LISTED * inputs),
             q: Vec::with_capacity(n),
@@ -206,6 +211,16 @@ impl Snapshot {
                     "kind": names.inputs.get(i).map_or("?", |n| n.1.as_str()),
                     "stale": s,
                 });
+                if let Some(p) = self.ports.get(i) {
+                    v["port"] = json!({
+                        "received": p.transport.received,
+                        "overwritten": p.transport.overwritten,
+                        "refused": p.transport.refused,
+                        "undecodable": p.undecodable,
+                        "duplicates": p.duplicates,
+                        "errors": p.errors,
+                    });
+                }
                 if let Some(a) = self.ages.get(i) {
                     v["age_ms"] = json!({
                         "p50": finite(a.p50_ms),
@@ -369,7 +384,7 @@ impl MonitorTx {
     /// fills and sends a snapshot. Never blocks, never allocates. Returns
     /// whether a snapshot was sent.
     pub fn offer(&mut self, rt: &Runtime, q: &[f64], timing: impl FnOnce() -> CycleTimes) -> bool {
-        self.offer_with(rt, q, timing, &[])
+        self.offer_with(rt, q, timing, &[], &[])
     }
 
     /// [`MonitorTx::offer`] with the control loop's per-input sample ages.
@@ -379,6 +394,7 @@ impl MonitorTx {
         q: &[f64],
         timing: impl FnOnce() -> CycleTimes,
         ages: &[SampleAges],
+        ports: &[InputPort],
     ) -> bool {
         if self.countdown > 0 {
             self.countdown -= 1;
@@ -393,6 +409,13 @@ impl MonitorTx {
                     ages.iter()
                         .take(snap.ages.capacity())
                         .map(SampleAges::summary),
+                );
+                snap.ports.clear();
+                snap.ports.extend(
+                    ports
+                        .iter()
+                        .take(snap.ports.capacity())
+                        .map(InputPort::stats),
                 );
                 snap.dropped = self.counters.dropped();
                 // Cannot fail: at most `depth` boxes exist and this one came
@@ -442,6 +465,7 @@ impl Hook for MonitorTx {
             cycle.q,
             || CycleTimes::from_stats(&s.cycle, s.last_cycle_ns, s.overruns),
             &s.ages,
+            cycle.ports,
         );
     }
 }

@@ -117,6 +117,13 @@ pub trait Subscriber: Send {
     fn stats(&self) -> SubscriberStats;
     /// The topic name, for messages.
     fn topic(&self) -> &str;
+    /// Why the transport last refused a message (counted in
+    /// [`SubscriberStats::refused`]), for start-up diagnostics; not for the
+    /// cycle (it may allocate). Transports whose only refusal is the size
+    /// have nothing to add.
+    fn last_refusal(&self) -> Option<String> {
+        None
+    }
 }
 
 /// What a publisher was opened as: its transport, topic and largest
@@ -367,6 +374,11 @@ impl InputPort {
     pub fn peek(&self) -> Option<&[u8]> {
         self.current?;
         self.sub.current()
+    }
+
+    /// Why the transport last refused a message ([`Subscriber::last_refusal`]).
+    pub fn last_refusal(&self) -> Option<String> {
+        self.sub.last_refusal()
     }
 
     /// Why the last refused message was refused.

@@ -204,6 +204,103 @@ fn check_key(ctx: &Ctx, key: &Spanned<String>, context: &str, what: &str) -> Res
     Ok(())
 }
 
+/// A topic of `transport`: a ROS 2 name for `ros2`, else a key.
+fn check_topic(
+    ctx: &Ctx,
+    transport: Transport,
+    topic: &Spanned<String>,
+    context: &str,
+) -> Result<()> {
+    if transport != Transport::Ros2 {
+        return check_key(ctx, topic, context, "topic");
+    }
+    ros2_name(ctx, topic, context, "topic")
+}
+
+fn ros2_name(ctx: &Ctx, name: &Spanned<String>, context: &str, what: &str) -> Result<()> {
+    use priostack_wire::ros2_names;
+    let s = name.get_ref();
+    let r = match what {
+        "node" => ros2_names::node_name(s).map(|_| ()),
+        "namespace" => ros2_names::namespace(s).map(|_| ()),
+        _ => ros2_names::fully_qualified(s, "").map(|_| ()),
+    };
+    r.map_err(|e| ctx.invalid(name.span(), context, format!("{what}: {e}")))
+}
+
+/// `[ros2]`.
+fn ros2(ctx: &Ctx, raw: &RawStack) -> Result<Ros2Section> {
+    let mut out = Ros2Section::default();
+    let Some(r) = &raw.ros2 else { return Ok(out) };
+    let r = r.get_ref();
+    let c = "[ros2]";
+    if let Some(d) = &r.domain_id {
+        // ROS 2 domain ids are 0..=232 (DDS port arithmetic; rmw_zenoh keeps the range).
+        let v = *d.get_ref();
+        if !(0..=232).contains(&v) {
+            return Err(ctx.invalid(d.span(), c, format!("`domain_id` {v} is outside 0..=232")));
+        }
+        out.domain_id = Some(v as u32);
+    }
+    if let Some(e) = &r.router {
+        let v = e.get_ref();
+        let ok = v.split_once('/').is_some_and(|(proto, addr)| {
+            !proto.is_empty()
+                && proto.chars().all(|c| c.is_ascii_alphanumeric())
+                && !addr.is_empty()
+        });
+        if !ok {
+            return Err(ctx.invalid(
+                e.span(),
+                c,
+                format!("`router` `{v}` is not a zenoh endpoint like `tcp/127.0.0.1:7447`"),
+            ));
+        }
+        out.router = v.clone();
+    }
+    if let Some(m) = &r.mode {
+        let v = m.get_ref();
+        if v != "client" && v != "peer" {
+            return Err(ctx.invalid(
+                m.span(),
+                c,
+                format!("`mode` is \"client\" or \"peer\", not `{v}`"),
+            ));
+        }
+        out.mode = v.clone();
+    }
+    if let Some(n) = &r.node {
+        ros2_name(ctx, n, c, "node")?;
+        out.node = n.get_ref().clone();
+    }
+    if let Some(n) = &r.namespace {
+        ros2_name(ctx, n, c, "namespace")?;
+        out.namespace = n.get_ref().clone();
+    }
+    if let Some(a) = &r.attachment {
+        let v = a.get_ref();
+        if v != "current" && v != "jazzy_0_2_3" {
+            return Err(ctx.invalid(
+                a.span(),
+                c,
+                format!(
+                    "`attachment` is \"current\" (rmw_zenoh >= 0.2.4) or \"jazzy_0_2_3\", not `{v}`"
+                ),
+            ));
+        }
+        out.attachment = v.clone();
+    }
+    if let Some(t) = &r.stop_topic {
+        ros2_name(ctx, t, c, "stop_topic")?;
+        out.stop_topic = t.get_ref().clone();
+    }
+    if let Some(t) = &r.monitor_topic {
+        ros2_name(ctx, t, c, "monitor_topic")?;
+        out.monitor_topic = t.get_ref().clone();
+    }
+    Ok(out)
+}
+
 fn limit_vector(
     ctx: &Ctx,
     v: &Option<Vec<Spanned<f64>>>,
@@ -353,7 +450,7 @@ pub(super) fn load(text: &str, path: &Path) -> Result<Stack> {
     };
 
     let o = raw.output.get_ref();
-    check_key(&ctx, &o.topic, "[output]", "topic")?;
+    check_topic(&ctx, *o.transport.get_ref(), &o.topic, "[output]")?;
     let output = OutputSection {
         transport: *o.transport.get_ref(),
         topic: o.topic.get_ref().clone(),
@@ -401,5 +498,6 @@ pub(super) fn load(text: &str, path: &Path) -> Result<Stack> {
         output,
         monitor,
         zenoh,
+        ros2: ros2(&ctx, &raw)?,
     })
 }

@@ -72,6 +72,7 @@ pub(super) fn regions(root: &DeTable) -> Vec<(Range<usize>, String)> {
             "monitor",
             "zenoh",
             "plugins",
+            "ros2",
         ];
         if known.contains(&key.as_ref()) {
             let mut r = extent(v);

@@ -34,7 +34,7 @@ pub(super) fn input(
     check_name(ctx, name, &c, "input")?;
     let i = input.get_ref();
     let kind = *i.kind.get_ref();
-    check_key(ctx, &i.topic, &c, "topic")?;
+    check_topic(ctx, *i.transport.get_ref(), &i.topic, &c)?;
     let calibration = match (kind, &i.calibration) {
         (InputKind::Tactile | InputKind::Tof, Some(cal)) => {
             Some(ctx.existing_file(cal, &c, "calibration")?)
