@@ -75,6 +75,8 @@ def main():
     ap.add_argument("--inject", help="comma-separated kinds of bad message, sent in turn every 50 ticks: "
                     + ", ".join(INJECTIONS))
     ap.add_argument("--until-stdin-closes", action="store_true", help="also stop at end of stdin")
+    ap.add_argument("--sim-clock", action="store_true",
+                    help="stamp headers with a simulator's clock from 0 (as with use_sim_time), not the wall clock")
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--summary")
     args = ap.parse_args()
@@ -193,8 +195,9 @@ def main():
         by_name = dict(zip(chain, q)) | {j: 0.04 for j in extra}
         vel = dict(zip(chain, qdot)) | {j: 0.0 for j in extra}
         stamp = time.time_ns()
+        header_stamp = round(tick * dt * 1e9) if args.sim_clock else stamp
         msg = T["sensor_msgs/msg/JointState"](
-            header=header(stamp), name=names,
+            header=header(header_stamp), name=names,
             position=np.array([by_name[n] for n in names]), velocity=np.array([vel[n] for n in names]),
             effort=np.array([], dtype=np.float64))
         kind = kinds[injected % len(kinds)] if kinds and tick % 50 == 25 else None

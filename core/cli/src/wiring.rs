@@ -12,6 +12,7 @@ use priostack_engine::io::{Publisher, Subscriber};
 use priostack_engine::wire::{self, MsgType};
 use priostack_iceoryx2::{Iox2Node, Iox2Publisher, Iox2Subscriber};
 use priostack_ros2::attachment::AttachmentFormat;
+use priostack_ros2::msgs::Stamps;
 use priostack_ros2::{Ros2Config, Ros2Node, Ros2Publisher, Ros2Subscriber, Ros2TextPublisher};
 use priostack_zenoh::{ZPublisher, ZSubscriber, ZenohConfig};
 use std::path::{Path, PathBuf};
@@ -73,7 +74,7 @@ pub struct Endpoints {
 }
 
 /// `ROS_DOMAIN_ID` as rmw reads it (unset or empty: 0).
-fn env_domain_id() -> Result<u32> {
+pub fn env_domain_id() -> Result<u32> {
     match std::env::var("ROS_DOMAIN_ID") {
         Ok(v) if !v.trim().is_empty() => v
             .trim()
@@ -121,6 +122,11 @@ impl Endpoints {
                     AttachmentFormat::Jazzy023
                 } else {
                     AttachmentFormat::Current
+                },
+                stamps: if r.stamps == "source" {
+                    Stamps::Source
+                } else {
+                    Stamps::Header
                 },
                 ..Ros2Config::default()
             };

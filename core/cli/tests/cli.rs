@@ -87,6 +87,50 @@ fn check_names_a_missing_plugin_and_where_it_is_declared() {
     );
 }
 
+#[test]
+fn check_shows_the_ros2_keys_with_the_domain_of_the_environment() {
+    let dir = std::env::temp_dir().join(format!("priostack-cli-ros2-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The shipped ROS 2 stack without its domain_id, in namespace /arm1.
+    let body = std::fs::read_to_string(repo().join("configs/stacks/ros2_joint_velocity.toml"))
+        .unwrap()
+        .replace("\"../", &format!("\"{}/configs/", repo().display()))
+        .replace("domain_id = 0 ", "namespace = \"arm1\" ")
+        .replace("topic = \"/joint_states\"", "topic = \"joint_states\"");
+    let stack = dir.join("ros2.toml");
+    std::fs::write(&stack, body).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_priostack"))
+        .args(["check", stack.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", "7")
+        .output()
+        .unwrap();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        out.contains("ROS 2: node /arm1/priostack, domain 7 (ROS_DOMAIN_ID)"),
+        "{out}"
+    );
+    // A relative topic under the namespace, an absolute one as written.
+    assert!(
+        out.contains("in  /arm1/joint_states: sensor_msgs/msg/JointState (7/arm1/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e)"),
+        "{out}"
+    );
+    assert!(
+        out.contains("out /joint_velocity_controller/commands: std_msgs/msg/Float64MultiArray (7/joint_velocity_controller/commands/"),
+        "{out}"
+    );
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_priostack"))
+        .args(["check", stack.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", "x1")
+        .output()
+        .unwrap();
+    let (_, err) = text(&o);
+    assert!(
+        !o.status.success() && err.contains("ROS_DOMAIN_ID `x1`"),
+        "{err}"
+    );
+}
+
 /// `priostack robot` of the Panda to its flange at `q`.
 fn robot(q: &str) -> Output {
     priostack(&[

@@ -29,7 +29,7 @@ pub use priostack_wire::ros2_names as names;
 pub mod typehash;
 
 use attachment::{Attachment, AttachmentError, AttachmentFormat, run_id};
-use msgs::{JointStateDecoder, MsgError, Origin, RosMsg};
+use msgs::{JointStateDecoder, MsgError, Origin, RosMsg, Stamps};
 use names::NameError;
 use priostack_wire::port::{
     Fill, PortInfo, Publisher, RecvError, SendError, Subscriber, SubscriberStats,
@@ -70,6 +70,8 @@ pub struct Ros2Config {
     pub namespace: String,
     /// Attachment layout written (the subscriber reads both).
     pub attachment: AttachmentFormat,
+    /// Which time an input's samples are stamped with.
+    pub stamps: Stamps,
 }
 
 impl Default for Ros2Config {
@@ -83,6 +85,7 @@ impl Default for Ros2Config {
             node: "priostack".into(),
             namespace: String::new(),
             attachment: AttachmentFormat::Current,
+            stamps: Stamps::Header,
         }
     }
 }
@@ -158,7 +161,20 @@ struct NodeInner {
     namespace: String,
     name: String,
     format: AttachmentFormat,
+    stamps: Stamps,
     _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// rmw_zenoh's data key expression of the fully qualified topic `fq_topic`
+/// carrying `msg` in `domain`.
+pub fn data_key(domain: u32, fq_topic: &str, msg: RosMsg) -> String {
+    let d = msg.desc();
+    format!(
+        "{domain}/{}/{}/{}",
+        names::key_part(fq_topic),
+        d.dds_name(),
+        d.rihs01()
+    )
 }
 
 /// A ROS 2 node in the graph: one zenoh session and its `NN` liveliness
@@ -220,6 +236,7 @@ impl Ros2Node {
                 namespace,
                 name,
                 format: cfg.attachment,
+                stamps: cfg.stamps,
                 _token: token,
             }),
         })
@@ -237,14 +254,7 @@ impl Ros2Node {
 
     /// The data key expression of `topic` carrying `msg`.
     pub fn data_key(&self, fq_topic: &str, msg: RosMsg) -> String {
-        let d = msg.desc();
-        format!(
-            "{}/{}/{}/{}",
-            self.inner.domain,
-            names::key_part(fq_topic),
-            d.dds_name(),
-            d.rihs01()
-        )
+        data_key(self.inner.domain, fq_topic, msg)
     }
 
     /// The liveliness token of an endpoint.
@@ -367,6 +377,7 @@ impl Refusal {
                 MsgError::NotFinite { .. } => 9,
                 MsgError::Cloud(_) => 10,
                 MsgError::TooLarge { .. } => 11,
+                MsgError::Clock { .. } => 12,
             },
         }
     }
@@ -439,6 +450,7 @@ impl Ros2Subscriber {
             last: Mutex::new(None),
         });
         let log = refusals.clone();
+        let stamps = node.inner.stamps;
         let expected: Vec<(RosMsg, String, String)> = [
             RosMsg::JointState,
             RosMsg::Float64MultiArray,
@@ -456,7 +468,7 @@ impl Ros2Subscriber {
             .callback_mut(move |sample: zenoh::sample::Sample| {
                 let mut refusal = None;
                 writer.write(|dst| {
-                    let r = decode_sample(&sample, &expected, &mut accept, dst);
+                    let r = decode_sample(&sample, &expected, &mut accept, stamps, dst);
                     r.map_err(|e| refusal = Some(e)).ok()
                 });
                 if let Some(e) = refusal {
@@ -483,6 +495,7 @@ fn decode_sample(
     sample: &zenoh::sample::Sample,
     expected: &[(RosMsg, String, String)],
     accept: &mut Accept,
+    stamps: Stamps,
     dst: &mut [u8],
 ) -> Result<usize, Refusal> {
     let key = sample.key_expr().as_str();
@@ -504,6 +517,7 @@ fn decode_sample(
         publisher: run_id(&att.gid),
         sequence: u64::try_from(att.sequence).unwrap_or(0),
         source_ns: u64::try_from(att.source_timestamp).unwrap_or(0),
+        stamps,
     };
     let payload = sample.payload().to_bytes();
     Ok(match accept {
@@ -701,7 +715,7 @@ impl Ros2Publisher {
                         self.names.len()
                     ));
                 }
-                encode_joint_state_named(cdr, h.stamp_ns, &self.names, q, qdot);
+                msgs::encode_joint_state(cdr, h.stamp_ns, &self.names, q, qdot);
             }
             Message::Tactile { raw } => msgs::encode_tactile(cdr, raw),
             Message::Tof {
@@ -714,26 +728,6 @@ impl Ros2Publisher {
         }
         Ok((h.sequence, h.stamp_ns, stopping))
     }
-}
-
-fn encode_joint_state_named(
-    out: &mut Vec<u8>,
-    stamp_ns: u64,
-    names: &[String],
-    q: &[f64],
-    qdot: &[f64],
-) {
-    let mut w = cdr::Writer::new(out);
-    w.i32((stamp_ns / 1_000_000_000).min(i32::MAX as u64) as i32);
-    w.u32((stamp_ns % 1_000_000_000) as u32);
-    w.string("");
-    w.seq_len(names.len());
-    for n in names {
-        w.string(n);
-    }
-    w.f64_seq(q.iter().copied());
-    w.f64_seq(qdot.iter().copied());
-    w.f64_seq(std::iter::empty());
 }
 
 impl Publisher for Ros2Publisher {

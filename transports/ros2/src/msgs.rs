@@ -63,6 +63,18 @@ pub enum MsgError {
     /// A point cloud that is not a ToF frame.
     #[error("PointCloud2 is not a ToF frame: {0}")]
     Cloud(&'static str),
+    /// `header.stamp` is not on the publisher's wall clock.
+    #[error(
+        "header.stamp {header_s:.3} s is {gap_s:.1} s away from the publisher's clock ({source_s:.3} s, the attachment's source timestamp): a simulator's clock (use_sim_time)? Set `[ros2] stamps = \"source\"` to use the publication time"
+    )]
+    Clock {
+        /// `header.stamp`, s.
+        header_s: f64,
+        /// The attachment's source timestamp, s.
+        source_s: f64,
+        /// Their distance, s.
+        gap_s: f64,
+    },
     /// The result does not fit the subscriber's buffer.
     #[error("the message needs {need} bytes, the input was opened for {have}")]
     TooLarge {
@@ -170,6 +182,24 @@ fn write_empty_layout(w: &mut Writer<'_>) {
     w.u32(0);
 }
 
+/// Which time a sample's priostack stamp (its age, its order) is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Stamps {
+    /// `header.stamp` (acquisition time), for messages with a header; it
+    /// must be within [`MAX_CLOCK_GAP_NS`] of the publisher's clock, else
+    /// the sample is refused ([`MsgError::Clock`]). Messages without a
+    /// header, or a zero stamp: the source timestamp.
+    #[default]
+    Header,
+    /// The attachment's source timestamp (the publisher's wall clock at
+    /// publication) always: for publishers that stamp with a simulator's
+    /// clock (`use_sim_time`).
+    Source,
+}
+
+/// How far `header.stamp` may be from the publisher's wall clock, ns.
+pub const MAX_CLOCK_GAP_NS: u64 = 1_000_000_000;
+
 /// Where a priostack message is rebuilt: the publisher run (from the GID),
 /// the sequence (from the attachment) and the stamp to use when the message
 /// has none.
@@ -181,6 +211,27 @@ pub struct Origin {
     pub sequence: u64,
     /// The attachment's source timestamp, ns.
     pub source_ns: u64,
+    /// Which stamp to use.
+    pub stamps: Stamps,
+}
+
+impl Origin {
+    /// The priostack stamp of a message whose `header.stamp` is `header`.
+    fn stamp(&self, header: Option<u64>) -> Result<u64, MsgError> {
+        let h = match (self.stamps, header) {
+            (Stamps::Header, Some(h)) if h > 0 => h,
+            _ => return Ok(self.source_ns),
+        };
+        let gap = h.abs_diff(self.source_ns);
+        if gap > MAX_CLOCK_GAP_NS {
+            return Err(MsgError::Clock {
+                header_s: h as f64 * 1e-9,
+                source_s: self.source_ns as f64 * 1e-9,
+                gap_s: gap as f64 * 1e-9,
+            });
+        }
+        Ok(h)
+    }
 }
 
 fn too_large(e: wire::EncodeError, have: usize) -> MsgError {
@@ -278,8 +329,8 @@ impl JointStateDecoder {
         let checked = self
             .check(position, "position", n, &mut q)
             .and_then(|()| self.check(velocity, "velocity", n, &mut qdot));
-        let stamp_ns = stamp.filter(|&s| s > 0).unwrap_or(o.source_ns);
         let written = checked.and_then(|()| {
+            let stamp_ns = o.stamp(stamp)?;
             Stamper::resume(o.publisher, o.sequence)
                 .joint_state(out, stamp_ns, &q, &qdot)
                 .map_err(|e| too_large(e, out.len()))
@@ -291,10 +342,10 @@ impl JointStateDecoder {
 }
 
 /// Encode a `sensor_msgs/msg/JointState` (for plants and tests).
-pub fn encode_joint_state(
+pub fn encode_joint_state<S: AsRef<str>>(
     out: &mut Vec<u8>,
     stamp_ns: u64,
-    names: &[&str],
+    names: &[S],
     q: &[f64],
     qdot: &[f64],
 ) {
@@ -302,7 +353,7 @@ pub fn encode_joint_state(
     write_header(&mut w, stamp_ns, "");
     w.seq_len(names.len());
     for n in names {
-        w.string(n);
+        w.string(n.as_ref());
     }
     w.f64_seq(q.iter().copied());
     w.f64_seq(qdot.iter().copied());
@@ -501,7 +552,7 @@ fn decode_tof(
     if len > have {
         return Err(MsgError::TooLarge { need: len, have });
     }
-    let stamp_ns = stamp.filter(|&t| t > 0).unwrap_or(o.source_ns);
+    let stamp_ns = o.stamp(stamp)?;
     s.tof(&mut out[..wire::tof_len(0)], stamp_ns, 0, 0, &[], &[])
         .map_err(|e| too_large(e, have))?;
     rewrite_count(out, u32::from(sensors) | (u32::from(zones) << 16), 0, len);
@@ -527,7 +578,8 @@ mod tests {
         Origin {
             publisher: 9,
             sequence: 4,
-            source_ns: 77,
+            source_ns: 5_000_000_000,
+            stamps: Stamps::Header,
         }
     }
 
@@ -562,19 +614,31 @@ mod tests {
         let mut d = JointStateDecoder::new(&chain());
         let mut out = vec![0u8; d.wire_len()];
         let mut p = Vec::new();
-        encode_joint_state(&mut p, 1, &["j1", "j2"], &[1.0, 2.0], &[0.0, 0.0]);
+        encode_joint_state(
+            &mut p,
+            5_000_000_001,
+            &["j1", "j2"],
+            &[1.0, 2.0],
+            &[0.0, 0.0],
+        );
         assert_eq!(
             d.decode(&p, origin(), &mut out).unwrap_err(),
             MsgError::MissingJoint("j3".into())
         );
-        encode_joint_state(&mut p, 1, &["j1", "j2", "j3", "j2"], &[1.0; 4], &[0.0; 4]);
+        encode_joint_state(
+            &mut p,
+            5_000_000_001,
+            &["j1", "j2", "j3", "j2"],
+            &[1.0; 4],
+            &[0.0; 4],
+        );
         assert_eq!(
             d.decode(&p, origin(), &mut out).unwrap_err(),
             MsgError::DuplicateJoint("j2".into())
         );
         encode_joint_state(
             &mut p,
-            1,
+            5_000_000_001,
             &["j1", "j2", "j3"],
             &[1.0, f64::NAN, 1.0],
             &[0.0; 3],
@@ -584,7 +648,7 @@ mod tests {
             matches!(&e, MsgError::NotFinite { joint, .. } if joint == "j2"),
             "{e}"
         );
-        encode_joint_state(&mut p, 1, &["j1", "j2", "j3"], &[1.0; 3], &[]);
+        encode_joint_state(&mut p, 5_000_000_001, &["j1", "j2", "j3"], &[1.0; 3], &[]);
         assert_eq!(
             d.decode(&p, origin(), &mut out).unwrap_err(),
             MsgError::Length {
@@ -594,7 +658,13 @@ mod tests {
             }
         );
         // Every truncation of a valid message is an error, never a panic.
-        encode_joint_state(&mut p, 1, &["j1", "j2", "j3"], &[1.0; 3], &[0.0; 3]);
+        encode_joint_state(
+            &mut p,
+            5_000_000_001,
+            &["j1", "j2", "j3"],
+            &[1.0; 3],
+            &[0.0; 3],
+        );
         for cut in 0..p.len() {
             assert!(
                 d.decode(&p[..cut], origin(), &mut out).is_err(),
@@ -611,7 +681,44 @@ mod tests {
         let mut d = JointStateDecoder::new(&chain());
         let mut out = vec![0u8; d.wire_len()];
         d.decode(&p, origin(), &mut out).unwrap();
-        assert_eq!(wire::header(&out).unwrap().stamp_ns, 77);
+        assert_eq!(wire::header(&out).unwrap().stamp_ns, 5_000_000_000);
+    }
+
+    #[test]
+    fn a_stamp_off_the_publishers_clock_is_refused_unless_stamps_are_sources() {
+        // A simulator's clock: 12 s since its start, the publisher's wall
+        // clock 5 s since the epoch in this test.
+        let mut p = Vec::new();
+        encode_joint_state(
+            &mut p,
+            12_000_000_000,
+            &["j1", "j2", "j3"],
+            &[0.0; 3],
+            &[0.0; 3],
+        );
+        let mut d = JointStateDecoder::new(&chain());
+        let mut out = vec![0u8; d.wire_len()];
+        let e = d.decode(&p, origin(), &mut out).unwrap_err().to_string();
+        assert!(
+            e.contains("use_sim_time") && e.contains("stamps = \"source\""),
+            "{e}"
+        );
+        let o = Origin {
+            stamps: Stamps::Source,
+            ..origin()
+        };
+        d.decode(&p, o, &mut out).unwrap();
+        assert_eq!(wire::header(&out).unwrap().stamp_ns, 5_000_000_000);
+        // Within a second of the publisher's clock: the header's stamp.
+        encode_joint_state(
+            &mut p,
+            4_600_000_000,
+            &["j1", "j2", "j3"],
+            &[0.0; 3],
+            &[0.0; 3],
+        );
+        d.decode(&p, origin(), &mut out).unwrap();
+        assert_eq!(wire::header(&out).unwrap().stamp_ns, 4_600_000_000);
     }
 
     #[test]
@@ -625,7 +732,7 @@ mod tests {
 
         encode_tof(
             &mut p,
-            123,
+            4_999_000_123,
             2,
             3,
             &[1, 2, 3, 4, 5, 6],
@@ -633,7 +740,7 @@ mod tests {
         );
         let n = decode_sensor(RosMsg::PointCloud2, &p, origin(), &mut out).unwrap();
         let (h, m) = wire::decode(&out[..n], MsgType::Tof).unwrap();
-        assert_eq!(h.stamp_ns, 123);
+        assert_eq!(h.stamp_ns, 4_999_000_123);
         let expect = wire::Message::Tof {
             sensors: 2,
             zones: 3,

@@ -3,10 +3,10 @@
 //! `std_msgs/msg/UInt16MultiArray`, bytes as `UInt8MultiArray`) between two
 //! ROS 2 nodes of this process, each on its own zenoh session: the
 //! subscribing node's session listens on a loopback port (standing in for
-//! rmw_zenoh's router) and the publishing node connects to it as a client,
+//! rmw_zenoh's router) and the publishing node connects to it as a peer,
 //! so every message crosses a real zenoh link with rmw_zenoh's key
 //! expressions, attachments and CDR. The child publishers of the
-//! killed-publisher property are clients of the same endpoint.
+//! killed-publisher property are peers connecting to the same endpoint.
 
 use priostack_ros2::{Ros2Config, Ros2Node, Ros2Publisher, Ros2Subscriber};
 use priostack_transport_conformance::{TransportUnderTest, conformance_suite, wait_until};
@@ -25,8 +25,13 @@ struct Ros2 {
     endpoint: String,
 }
 
+/// A node on a peer session connected to `endpoint`, as rmw_zenoh's nodes
+/// are (a client would forward every put to the listening session, so that
+/// a late joiner could receive messages that were in flight when it
+/// subscribed: older than the newest).
 fn client(endpoint: &str, node: &str) -> Ros2Node {
     Ros2Node::open(&Ros2Config {
+        mode: "peer".into(),
         connect: vec![endpoint.to_owned()],
         node: node.into(),
         ..Ros2Config::default()

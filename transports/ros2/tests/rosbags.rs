@@ -189,7 +189,8 @@ fn origin() -> Origin {
     Origin {
         publisher: 3,
         sequence: 11,
-        source_ns: 99,
+        source_ns: 12_000_000_000,
+        stamps: msgs::Stamps::Header,
     }
 }
 
@@ -208,7 +209,7 @@ fn cdr_written_by_rosbags_decodes_here() {
         ["sensor_msgs/msg/JointState", {"header": header(12, 500, "base"),
             "name": ["finger", "j3", "j1", "j2"], "position": [0.04, 3.0, 1.0, 2.0],
             "velocity": [0.0, 0.3, 0.1, 0.2], "effort": [1.0, 2.0, 3.0, 4.0]}],
-        ["sensor_msgs/msg/PointCloud2", {"header": header(1, 2, "ring"), "height": 1, "width": 4,
+        ["sensor_msgs/msg/PointCloud2", {"header": header(12, 2, "ring"), "height": 1, "width": 4,
             "fields": [field("x", 0, 7, 1), field("y", 4, 7, 1), field("z", 8, 7, 1),
                        field("distance", 12, 4, 1), field("status", 14, 2, 1)],
             "is_bigendian": false, "point_step": 16, "row_step": 64, "data": cloud, "is_dense": true}],
@@ -240,7 +241,7 @@ fn cdr_written_by_rosbags_decodes_here() {
 
     let n = msgs::decode_sensor(RosMsg::PointCloud2, &bytes[1], origin(), &mut out).unwrap();
     let (h, m) = wire::decode(&out[..n], MsgType::Tof).unwrap();
-    assert_eq!(h.stamp_ns, 1_000_000_002);
+    assert_eq!(h.stamp_ns, 12_000_000_002);
     assert_eq!(
         m,
         Message::Tof {

@@ -55,6 +55,14 @@ fn robot_summary(robot: Running, summary: &Path) -> Value {
         .unwrap_or_else(|e| panic!("robot summary: {e}\n{}", text(&out)))
 }
 
+fn priostack_run(stack: &Path, endpoint: &str, summary: &Path, startup_timeout: &str) -> Running {
+    let mut run = priostack();
+    run.args(["run", stack.to_str().unwrap(), "--ros2-router", endpoint])
+        .args(["--json", summary.to_str().unwrap()])
+        .args(["--startup-timeout", startup_timeout]);
+    start(run, "priostack run")
+}
+
 /// `priostack run STACK` against the router at `endpoint`, then the
 /// robot's summary: (run's output, run's JSON summary, robot summary).
 fn run_stack(
@@ -238,4 +246,39 @@ fn bad_ros2_messages_are_refused_and_counted_and_the_motion_completes() {
         );
     }
     check_robot_side(&r);
+}
+
+#[test]
+fn a_simulators_clock_in_the_header_is_refused_with_the_fix_and_source_stamps_run() {
+    let dir = temp_dir("ros2-simclock");
+    let stack = stack_variant(&dir, "ros2_joint_velocity.toml", "e2e-ros2-clock", "ros2");
+    let (_router, endpoint) = router();
+    let robot_json = dir.join("robot.json");
+    // A Gazebo-like publisher: header.stamp from 0, the attachment's
+    // source timestamp on the wall clock (rmw_zenoh's).
+    let robot = ros_robot(&endpoint, &robot_json, &["--sim-clock"]);
+    let out = priostack_run(&stack, &endpoint, &dir.join("refused.json"), "3")
+        .finish(Duration::from_secs(60));
+    // Refused from the first stamped state on (its first, stamped 0, reads
+    // as "unset" and takes the source timestamp): the input goes stale and
+    // the run stops, and what it printed names the cause and the fix.
+    assert!(!out.status.success(), "{}", text(&out));
+    let all = text(&out);
+    assert!(
+        all.contains("refused by the transport")
+            && all.contains("use_sim_time")
+            && all.contains("stamps = \"source\""),
+        "{all}"
+    );
+    let text_of = std::fs::read_to_string(&stack).unwrap();
+    std::fs::write(
+        &stack,
+        text_of.replace("[ros2]\n", "[ros2]\nstamps = \"source\"\n"),
+    )
+    .unwrap();
+    let (out, s, r) = run_stack(&stack, &endpoint, &dir.join("run.json"), robot, &robot_json);
+    assert_eq!(s["end"], "done", "{s:#}\n{}", text(&out));
+    assert_eq!(s["inputs"]["joints"]["refused"], 0, "{s:#}");
+    // (The robot's summary spans both runs: only its command count here.)
+    assert!(r["commands"].as_u64().unwrap() > 1000, "{r:#}");
 }

@@ -478,6 +478,9 @@ pub struct Ros2Section {
     pub stop_topic: String,
     /// Monitoring JSON topic (when `[monitor]` is enabled).
     pub monitor_topic: String,
+    /// Input stamps: `"header"` (`header.stamp`, checked against the
+    /// publisher's clock) or `"source"` (the publication time).
+    pub stamps: String,
 }
 
 impl Default for Ros2Section {
@@ -491,6 +494,7 @@ impl Default for Ros2Section {
             attachment: "current".to_owned(),
             stop_topic: DEFAULT_ROS2_STOP_TOPIC.to_owned(),
             monitor_topic: DEFAULT_ROS2_MONITOR_TOPIC.to_owned(),
+            stamps: "header".to_owned(),
         }
     }
 }

@@ -152,4 +152,5 @@ pub(super) struct RawRos2 {
     pub attachment: Option<Spanned<String>>,
     pub stop_topic: Option<Spanned<String>>,
     pub monitor_topic: Option<Spanned<String>>,
+    pub stamps: Option<Spanned<String>>,
 }

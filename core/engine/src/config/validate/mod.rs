@@ -298,6 +298,17 @@ fn ros2(ctx: &Ctx, raw: &RawStack) -> Result<Ros2Section> {
         ros2_name(ctx, t, c, "monitor_topic")?;
         out.monitor_topic = t.get_ref().clone();
     }
+    if let Some(t) = &r.stamps {
+        let v = t.get_ref();
+        if v != "header" && v != "source" {
+            return Err(ctx.invalid(
+                t.span(),
+                c,
+                format!("`stamps` is \"header\" (header.stamp) or \"source\" (the publication time), not `{v}`"),
+            ));
+        }
+        out.stamps = v.clone();
+    }
     Ok(out)
 }
 
