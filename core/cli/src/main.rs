@@ -6,6 +6,8 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod check;
+mod ctl;
+mod ctl_server;
 mod exit;
 mod experiment;
 mod monitor_server;
@@ -42,6 +44,9 @@ enum Command {
     SimRobot(sim_robot::SimRobotArgs),
     /// Watch a running controller over zenoh (terminal view or JSON lines).
     Monitor(monitor_view::MonitorArgs),
+    /// Change a running controller over zenoh: swap its stack, set a task
+    /// parameter, switch a task off or on, stop it, or show its change log.
+    Ctl(ctl::CtlArgs),
     /// Run a stack in lockstep with the built-in simulator and draw Fig. 6.
     Sim(sim::SimArgs),
     /// Re-run a stack on a recording (`sim --record`) and compare every command bit for bit.
@@ -78,6 +83,7 @@ fn dispatch(command: &Command) -> Result<()> {
         Command::Run(args) => run::run(args),
         Command::SimRobot(args) => sim_robot::run(args),
         Command::Monitor(args) => monitor_view::run(args),
+        Command::Ctl(args) => ctl::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::NewPlugin(args) => new_plugin::run(args),

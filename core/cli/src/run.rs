@@ -102,6 +102,22 @@ pub fn run(args: &RunArgs) -> Result<()> {
     // Monitoring states go to the recording too (from the monitor thread).
     let tap = recording.as_ref().and_then(|r| r.monitor_tap());
     let (monitor, server) = start_monitoring(&mut lp, &mut io, tap)?;
+    // Remote changes (`priostack ctl`) next to monitoring, under its prefix.
+    let ctl = match &server {
+        Some(_) => {
+            let (tx, hook) = priostack_engine::control::remote::channel();
+            lp.add_hook(Box::new(hook));
+            let session = io.session()?.clone();
+            let prefix = lp.runtime().stack().monitor.key_prefix.clone();
+            Some(crate::ctl_server::CtlServer::start(
+                &session,
+                &prefix,
+                lp.runtime(),
+                tx,
+            )?)
+        }
+        None => None,
+    };
     if plant.is_none() {
         describe_wiring(lp.runtime());
         lp.wait_for_state(Duration::from_secs_f64(args.startup_timeout))?;
@@ -136,6 +152,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
         crate::realtime::enter(p)?;
     }
     let summary = lp.run()?;
+    if let Some(c) = ctl.as_ref().filter(|c| c.busy() > 0) {
+        println!(
+            "ctl: {} requests answered busy (more than 8 waiting)",
+            c.busy()
+        );
+    }
     if server.is_some() {
         // Let the monitoring server publish the final state, then stop it
         // (which also closes its tap into the recording).
@@ -362,6 +384,7 @@ fn report(
                 "bad_outputs": f.bad_outputs,
                 "stale_cycles": f.stale_cycles,
                 "rejected_samples": f.rejected_samples,
+                "swaps": f.swaps,
                 "last_fault": rt.last_fault().map(|f| rt.describe_fault(&f)),
             },
             "monitor": {"sent": sent, "dropped": dropped},

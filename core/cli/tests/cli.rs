@@ -99,7 +99,7 @@ fn check_shows_the_ros2_keys_with_the_domain_of_the_environment() {
         .replace("topic = \"/joint_states\"", "topic = \"joint_states\"");
     let stack = dir.join("ros2.toml");
     std::fs::write(&stack, body).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_priostack"))
+    let o = common::priostack_command()
         .args(["check", stack.to_str().unwrap()])
         .env("ROS_DOMAIN_ID", "7")
         .output()
@@ -119,7 +119,7 @@ fn check_shows_the_ros2_keys_with_the_domain_of_the_environment() {
         out.contains("out /joint_velocity_controller/commands: std_msgs/msg/Float64MultiArray (7/joint_velocity_controller/commands/"),
         "{out}"
     );
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_priostack"))
+    let o = common::priostack_command()
         .args(["check", stack.to_str().unwrap()])
         .env("ROS_DOMAIN_ID", "x1")
         .output()

@@ -712,3 +712,6 @@ fn hostile_clients(prefix: &str, endpoint: &str, run: Running) -> (Output, Clien
 
 #[path = "e2e/ros2.rs"]
 mod ros2;
+
+#[path = "e2e/ctl.rs"]
+mod ctl;

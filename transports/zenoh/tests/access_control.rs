@@ -420,3 +420,73 @@ fn a_password_with_another_users_certificate_grants_nothing() {
     // The key is writable at all: the honest skin board's put arrives.
     put_until_received(&honest, SENSORS, &sensors);
 }
+
+/// A stand-in for the controller's `PREFIX/ctl/*` queryable on the router:
+/// counts the requests per verb and answers each.
+fn ctl_queryable(
+    router: &zenoh::Session,
+) -> (
+    zenoh::query::Queryable<()>,
+    std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+) {
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let s2 = seen.clone();
+    let q = router
+        .declare_queryable("priostack/panda/ctl/*")
+        .callback(move |query| {
+            s2.lock()
+                .unwrap()
+                .push(query.key_expr().as_str().to_owned());
+            let _ = query
+                .reply(query.key_expr().clone(), "{\"ok\":true}")
+                .wait();
+        })
+        .wait()
+        .expect("ctl queryable");
+    (q, seen)
+}
+
+/// Whether `key` answered `s`'s query (within the router's default timeout).
+fn answered(s: &zenoh::Session, key: &str) -> bool {
+    let replies = s
+        .get(key)
+        .timeout(std::time::Duration::from_secs(3))
+        .wait()
+        .expect("get");
+    replies.recv().ok().is_some_and(|r| r.result().is_ok())
+}
+
+#[test]
+fn only_the_operator_reaches_the_ctl_requests_that_write() {
+    let port = free_port();
+    let router = secure_router(port);
+    let (_q, seen) = ctl_queryable(&router);
+    let op = client(port, Some(("operator", "operator-example-password"))).expect("operator");
+    let mon = client(port, Some(("monitor", "monitor-example-password"))).expect("monitor");
+    let skin = client(port, Some(("skin", "skin-example-password"))).expect("skin");
+    assert!(wait_until(|| answered(&op, "priostack/panda/ctl/status")));
+    for user in [&mon, &skin] {
+        // The denied request first, then an allowed one on the same link:
+        // once the allowed one is answered, the denied one was handled.
+        for verb in ["swap", "set", "enable", "disable", "stop"] {
+            assert!(
+                !answered(user, &format!("priostack/panda/ctl/{verb}")),
+                "{verb}"
+            );
+        }
+        assert!(answered(user, "priostack/panda/ctl/status"));
+    }
+    for verb in ["swap", "set", "enable", "disable", "stop"] {
+        assert!(
+            answered(&op, &format!("priostack/panda/ctl/{verb}")),
+            "{verb}"
+        );
+    }
+    let seen = seen.lock().unwrap().clone();
+    let writes: Vec<&String> = seen.iter().filter(|k| !k.ends_with("/status")).collect();
+    assert_eq!(
+        writes.len(),
+        5,
+        "only the operator's five writes arrived: {seen:?}"
+    );
+}

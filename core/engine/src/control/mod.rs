@@ -17,6 +17,7 @@
 //! must keep it so (monitoring hands snapshots to another thread through a
 //! bounded lock-free queue, recording likewise).
 
+pub mod remote;
 mod stall;
 mod stats;
 mod trigger;

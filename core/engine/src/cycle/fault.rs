@@ -128,8 +128,13 @@ pub struct TaskReport {
     /// Fresh processes started for this isolated task after faults.
     pub restarts: u32,
     /// Share of its output that reached the composer (1 normally; ramping
-    /// to 0 once dropped).
+    /// to 0 once dropped or disabled).
     pub weight: f64,
+    /// True when switched off ([`Runtime::set_task_enabled`]): it still
+    /// runs, its weight ramps to 0.
+    ///
+    /// [`Runtime::set_task_enabled`]: crate::cycle::Runtime::set_task_enabled
+    pub disabled: bool,
 }
 
 /// Why [`Runtime::swap`] refused a new stack (the old one keeps running).

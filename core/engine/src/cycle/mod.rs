@@ -111,6 +111,17 @@ pub struct Runtime {
     stage_ns: StageTimes,
 }
 
+// SAFETY: a runtime's only raw pointers are the ABI views in its input
+// views (`originals`, each task's `ps_inputs`: PsStr names, PsBytes
+// payloads), rebuilt before every plugin call into heap buffers the runtime
+// owns (which stay put when it moves) and read only during that call, on
+// the thread making it; between cycles they are never dereferenced. Its task
+// instances may move between threads (the ABI's threading contract,
+// docs/PLUGIN_GUIDE.md "Threading"; `TaskInstance` and `IsolatedTask` are
+// Send). So a runtime built on one thread (a stack `priostack ctl` swaps in)
+// may run on another.
+unsafe impl Send for Runtime {}
+
 impl Runtime {
     /// Load robot, calibrations and plugins for `stack` and size every buffer.
     /// A stack with `isolation = "process"` tasks needs
@@ -404,6 +415,20 @@ impl Runtime {
         next.probe = Arc::clone(&self.probe);
         std::mem::swap(self, &mut next);
         Ok(next)
+    }
+
+    /// Switch task `index` off (its weight ramps to 0 over
+    /// [`TASK_RAMP_S`], as a dropped task's does, while it keeps running so
+    /// its output stays current) or back on (ramping back to 1). Returns
+    /// false for an unknown index. Allocation-free.
+    pub fn set_task_enabled(&mut self, index: usize, enabled: bool) -> bool {
+        let Some(t) = self.tasks.get_mut(index) else {
+            return false;
+        };
+        t.disabled = !enabled;
+        t.report.disabled = !enabled;
+        t.weight_target = t.target();
+        true
     }
 
     /// Clear a latched stop and restart every task from its initial state.

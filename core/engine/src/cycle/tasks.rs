@@ -97,6 +97,9 @@ pub(super) struct TaskSlot {
     /// words, sized at build for the input's largest payload).
     lent_bytes: Vec<Vec<u64>>,
     pub(super) dropped: bool,
+    /// Switched off by an operator: runs, composed with a weight ramping
+    /// to 0 (and back to 1 when switched on again).
+    pub(super) disabled: bool,
     pub(super) report: TaskReport,
     /// Wall-clock time of the last `update` (for an isolated task: from the
     /// call to its answer), ns.
@@ -153,6 +156,7 @@ impl TaskSlot {
             obstacles: Vec::with_capacity(size.obstacles),
             lent_bytes,
             dropped: false,
+            disabled: false,
             report: TaskReport::default(),
             ns: 0,
             message: String::with_capacity(MESSAGE_CAPACITY),
@@ -255,7 +259,16 @@ impl TaskSlot {
             self.dropped = false;
             self.report.dropped = false;
             self.report.restarts += 1;
-            self.weight_target = 1.0;
+            self.weight_target = self.target();
+        }
+    }
+
+    /// The weight this task ramps toward.
+    pub(super) fn target(&self) -> f64 {
+        if self.dropped || self.disabled {
+            0.0
+        } else {
+            1.0
         }
     }
 }

@@ -188,6 +188,7 @@ impl Snapshot {
                     "priority": i + 1,
                     "ran": t.ran,
                     "dropped": t.dropped,
+                    "disabled": t.disabled,
                     "restarts": t.restarts,
                     "weight": finite(t.weight),
                     "rows": t.rows,
