@@ -330,6 +330,24 @@ pub(crate) fn stack_schema() -> Value {
 }
 
 /// The JSON schema of `/priostack/monitor`.
+pub(crate) fn change_schema() -> Value {
+    json!({
+        "$schema": DRAFT,
+        "title": "priostack.change",
+        "description": "A change to the running controller from outside the cycle, applied before cycle `cycle` (priostack ctl, a signal): a stack swap, a task switched off or on, a requested stop",
+        "type": "object",
+        "properties": {
+            "cycle": {"type": "integer"},
+            "kind": {"enum": ["swap", "enable", "stop"]},
+            "path": {"type": "string"},
+            "text": {"type": "string"},
+            "task": {"type": "integer"},
+            "on": {"type": "boolean"}
+        },
+        "required": ["cycle", "kind"]
+    })
+}
+
 pub(crate) fn monitor_schema() -> Value {
     json!({
         "$schema": DRAFT,

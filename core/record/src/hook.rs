@@ -6,7 +6,7 @@
 
 use crate::{CycleRecord, RecordError, Recorder};
 use priostack_engine::control::{CycleView, Hook, LoopSummary};
-use priostack_engine::cycle::Runtime;
+use priostack_engine::cycle::{Fault, Runtime, Status};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -20,6 +20,7 @@ const QUEUE: usize = 4096;
 enum ToWriter {
     Cycle(Box<CycleRecord>),
     Monitor(f64, Value),
+    Change(f64, Value),
 }
 
 /// Sees every monitoring state a server publishes (see [`Recording::monitor_tap`]).
@@ -30,6 +31,11 @@ pub struct RecordingHook {
     tx: Option<SyncSender<ToWriter>>,
     last_sequences: Vec<Option<u64>>,
     dropped: Arc<AtomicU64>,
+    /// What the last cycle's runtime looked like, to notice changes made
+    /// from outside the cycle (swaps, task switches, requested stops).
+    swaps: u64,
+    disabled: Vec<bool>,
+    running: bool,
 }
 
 /// The caller's side: a monitoring tap into the same file, and the end.
@@ -60,6 +66,7 @@ pub fn start(path: &Path, runtime: &Runtime) -> Result<(RecordingHook, Recording
                 match m {
                     ToWriter::Cycle(c) => recorder.write(&c)?,
                     ToWriter::Monitor(t, v) => recorder.record_monitor(t, &v)?,
+                    ToWriter::Change(t, v) => recorder.record_change(t, &v)?,
                 }
             }
             let n = recorder.cycles();
@@ -76,6 +83,9 @@ pub fn start(path: &Path, runtime: &Runtime) -> Result<(RecordingHook, Recording
             tx: Some(tx.clone()),
             last_sequences: vec![None; runtime.input_names().count()],
             dropped: dropped.clone(),
+            swaps: runtime.faults().swaps,
+            disabled: runtime.task_reports().map(|t| t.disabled).collect(),
+            running: runtime.status() == Status::Running,
         },
         Recording {
             path: path.to_path_buf(),
@@ -86,9 +96,44 @@ pub fn start(path: &Path, runtime: &Runtime) -> Result<(RecordingHook, Recording
     ))
 }
 
+impl RecordingHook {
+    /// The changes applied before this cycle from outside it, as
+    /// `/priostack/change` messages (allocates, on the cycles that have
+    /// one only: a swap copies the new stack's text).
+    fn changes(&mut self, rt: &Runtime, out: &mut Vec<Value>) {
+        let cycle = rt.cycles();
+        if rt.faults().swaps != self.swaps {
+            self.swaps = rt.faults().swaps;
+            out.push(serde_json::json!({"cycle": cycle, "kind": "swap",
+                "path": rt.stack().path.display().to_string(), "text": rt.stack().text}));
+            self.disabled.clear();
+            self.disabled
+                .extend(std::iter::repeat_n(false, rt.task_reports().count()));
+        }
+        for (i, t) in rt.task_reports().enumerate() {
+            if self.disabled.get(i).is_some_and(|d| *d != t.disabled) {
+                self.disabled[i] = t.disabled;
+                out.push(serde_json::json!({"cycle": cycle, "kind": "enable", "task": i, "on": !t.disabled}));
+            }
+        }
+        let running = rt.status() == Status::Running;
+        if self.running && !running && rt.stop_reason() == Some(Fault::Requested) {
+            out.push(serde_json::json!({"cycle": cycle, "kind": "stop"}));
+        }
+        self.running = running;
+    }
+}
+
 impl Hook for RecordingHook {
     fn after_cycle(&mut self, cycle: &CycleView<'_>) {
         let rt = cycle.runtime;
+        let mut changes = Vec::new();
+        self.changes(rt, &mut changes);
+        for c in changes {
+            if let Some(tx) = &self.tx {
+                let _ = tx.try_send(ToWriter::Change(cycle.time, c));
+            }
+        }
         let rec = CycleRecord::capture(
             cycle.time,
             cycle.q,

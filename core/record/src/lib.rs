@@ -17,6 +17,7 @@
 //! | `/priostack/stack` | `priostack.stack` | one, first: [`stack_json`](priostack_engine::monitor::stack_json) plus `record` (format, absolute stack directory, inputs) |
 //! | `/priostack/input/<name>` | `priostack.input_sample` | one per **new** sample (its sequence differs from the last one recorded), written before the cycle that first saw it |
 //! | `/priostack/cycle` | `priostack.cycle` | one per cycle: `{cycle, time, q, command, status}` |
+//! | `/priostack/change` | `priostack.change` | one per change applied from outside the cycle, written before the first cycle computed with it: `{cycle, kind: "swap", path, text}` (a stack swapped in by `priostack ctl`), `{cycle, kind: "enable", task, on}` (a task switched off or on), `{cycle, kind: "stop"}` (a requested stop: `ctl stop`, a signal) |
 //! | `/priostack/monitor` | `priostack.monitor` | optional monitoring states ([`SCHEMA`](priostack_engine::monitor::SCHEMA)) |
 //!
 //! Input samples are `{cycle, input, sequence, stamp, kind, ...}` with, by `kind`:
@@ -48,6 +49,8 @@ pub const FORMAT: &str = "priostack.record/1";
 pub const TOPIC_STACK: &str = "/priostack/stack";
 /// Topic of the per-cycle messages.
 pub const TOPIC_CYCLE: &str = "/priostack/cycle";
+/// Topic of the changes from outside the cycle.
+pub const TOPIC_CHANGE: &str = "/priostack/change";
 /// Topic of the monitoring states.
 pub const TOPIC_MONITOR: &str = "/priostack/monitor";
 /// Prefix of the input topics (`/priostack/input/<name>`).

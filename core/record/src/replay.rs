@@ -1,7 +1,7 @@
 //! Reading a recording back and re-running a stack on it.
 
 use crate::format::{OwnedSample, f64_from, f64s_from, input_from, status_from};
-use crate::{FORMAT, TOPIC_CYCLE, TOPIC_INPUT_PREFIX, TOPIC_STACK};
+use crate::{FORMAT, TOPIC_CHANGE, TOPIC_CYCLE, TOPIC_INPUT_PREFIX, TOPIC_STACK};
 use priostack_engine::config::{ConfigError, Stack};
 use priostack_engine::cycle::{BuildError, CycleError, InputSample, Status};
 use serde_json::Value;
@@ -208,6 +208,7 @@ impl Replay {
             latest: vec![None; self.input_names.len()],
             current: RecordedCycle::default(),
             counts: Default::default(),
+            changes: Vec::new(),
             done: false,
         })
     }
@@ -223,6 +224,8 @@ pub struct Cycles<'a> {
     latest: Vec<Option<OwnedSample>>,
     current: RecordedCycle,
     counts: std::collections::HashMap<u16, u64>,
+    /// `/priostack/change` messages for the current cycle.
+    changes: Vec<Value>,
     done: bool,
 }
 
@@ -233,6 +236,7 @@ impl Cycles<'_> {
             return Ok(false);
         }
         let path = &self.replay.path;
+        self.changes.clear();
         while let Some(m) = self.stream.next() {
             let m = m.map_err(|source| ReplayError::Mcap {
                 path: path.clone(),
@@ -253,11 +257,21 @@ impl Cycles<'_> {
             let input = topic
                 .strip_prefix(TOPIC_INPUT_PREFIX)
                 .map(|name| self.replay.input_names.iter().position(|n| n == name));
-            if topic != TOPIC_CYCLE && input.is_none() {
+            if topic != TOPIC_CYCLE && topic != TOPIC_CHANGE && input.is_none() {
                 continue;
             }
             let v: Value =
                 serde_json::from_slice(&m.data).map_err(|e| err(format!("not JSON: {e}")))?;
+            if topic == TOPIC_CHANGE {
+                if v["cycle"].as_u64() != Some(self.current.cycle + 1) {
+                    return Err(err(format!(
+                        "a change for cycle {} after cycle {}",
+                        v["cycle"], self.current.cycle
+                    )));
+                }
+                self.changes.push(v);
+                continue;
+            }
             match input {
                 Some(None) => return Err(err("input not declared in the stack message".into())),
                 Some(Some(i)) => {
@@ -307,6 +321,12 @@ impl Cycles<'_> {
     /// The latest sample of every input at the current cycle.
     pub fn latest(&self) -> &[Option<OwnedSample>] {
         &self.latest
+    }
+
+    /// The changes from outside the cycle applied before the current cycle
+    /// (`/priostack/change` messages, in order).
+    pub fn changes(&self) -> &[Value] {
+        &self.changes
     }
 }
 
@@ -376,6 +396,15 @@ pub fn replay(path: &Path, stack_override: Option<&Path>) -> Result<ReplayReport
         first_mismatch: None,
     };
     while cycles.advance()? {
+        let c = cycles.current().cycle;
+        for change in cycles.changes() {
+            apply_change(&mut rt, change).map_err(|what| ReplayError::Format {
+                path: path.to_path_buf(),
+                topic: TOPIC_CHANGE.into(),
+                index: c,
+                what,
+            })?;
+        }
         let samples: Vec<Option<InputSample<'_>>> = cycles
             .latest()
             .iter()
@@ -406,4 +435,34 @@ pub fn replay(path: &Path, stack_override: Option<&Path>) -> Result<ReplayReport
         }
     }
     Ok(report)
+}
+
+/// Apply one recorded change before its cycle, as the live run did.
+fn apply_change(rt: &mut priostack_engine::cycle::Runtime, change: &Value) -> Result<(), String> {
+    match change["kind"].as_str() {
+        Some("swap") => {
+            let (Some(path), Some(text)) = (change["path"].as_str(), change["text"].as_str())
+            else {
+                return Err("a swap without `path` and `text`".into());
+            };
+            let stack = Stack::from_str(text, Path::new(path)).map_err(|e| e.to_string())?;
+            let next = priostack_plugin_host::runtime(stack).map_err(|e| e.to_string())?;
+            // The old runtime (and its plugins) is dropped here.
+            rt.swap(next).map(drop).map_err(|e| e.to_string())
+        }
+        Some("enable") => {
+            let task = change["task"].as_u64().ok_or("an enable without `task`")? as usize;
+            let on = change["on"].as_bool().ok_or("an enable without `on`")?;
+            if rt.set_task_enabled(task, on) {
+                Ok(())
+            } else {
+                Err(format!("no task {task}"))
+            }
+        }
+        Some("stop") => {
+            rt.request_stop();
+            Ok(())
+        }
+        other => Err(format!("unknown change kind {other:?}")),
+    }
 }

@@ -2,8 +2,8 @@
 //! hand a cycle to a recording thread.
 
 use crate::format::{
-    CycleMsg, F64, F64s, InputMsg, OwnedSample, cycle_schema, input_schema, monitor_schema,
-    stack_schema, status_str,
+    CycleMsg, F64, F64s, InputMsg, OwnedSample, change_schema, cycle_schema, input_schema,
+    monitor_schema, stack_schema, status_str,
 };
 use crate::{FORMAT, TOPIC_CYCLE, TOPIC_INPUT_PREFIX, TOPIC_MONITOR, TOPIC_STACK};
 use priostack_engine::cycle::{InputSample, Runtime, Status};
@@ -113,6 +113,7 @@ pub struct Recorder {
     writer: mcap::Writer<BufWriter<File>>,
     cycle_channel: u16,
     monitor_channel: u16,
+    change_channel: u16,
     input_channels: Vec<u16>,
     input_names: Vec<String>,
     last_sequences: Vec<Option<u64>>,
@@ -149,6 +150,7 @@ impl Recorder {
         let cycle_s = schema("priostack.cycle", cycle_schema()).map_err(mcap_err)?;
         let input_s = schema("priostack.input_sample", input_schema()).map_err(mcap_err)?;
         let monitor_s = schema("priostack.monitor", monitor_schema()).map_err(mcap_err)?;
+        let change_s = schema("priostack.change", change_schema()).map_err(mcap_err)?;
         let meta = BTreeMap::new();
         let stack_c = writer
             .add_channel(stack_s, TOPIC_STACK, "json", &meta)
@@ -158,6 +160,9 @@ impl Recorder {
             .map_err(mcap_err)?;
         let monitor_channel = writer
             .add_channel(monitor_s, TOPIC_MONITOR, "json", &meta)
+            .map_err(mcap_err)?;
+        let change_channel = writer
+            .add_channel(change_s, crate::TOPIC_CHANGE, "json", &meta)
             .map_err(mcap_err)?;
         let input_names: Vec<String> = rt.input_names().map(str::to_owned).collect();
         let mut input_channels = Vec::with_capacity(input_names.len());
@@ -184,6 +189,7 @@ impl Recorder {
             writer,
             cycle_channel,
             monitor_channel,
+            change_channel,
             input_channels,
             last_sequences: vec![None; input_names.len()],
             input_names,
@@ -322,6 +328,11 @@ impl Recorder {
     /// Record one monitoring state (for example [`Snapshot::to_json`](priostack_engine::monitor::Snapshot::to_json)).
     pub fn record_monitor(&mut self, time: f64, state: &Value) -> Result<(), RecordError> {
         self.put_json(self.monitor_channel, log_time(time), state)
+    }
+
+    /// Record one change from outside the cycle (see the crate docs).
+    pub fn record_change(&mut self, time: f64, change: &Value) -> Result<(), RecordError> {
+        self.put_json(self.change_channel, log_time(time), change)
     }
 
     /// Write the summary and close the file.

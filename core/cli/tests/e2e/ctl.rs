@@ -80,7 +80,9 @@ fn controller(
             summary.to_str().unwrap(),
             "--startup-timeout",
             "30",
-        ]);
+        ])
+        .arg("--record")
+        .arg(dir.join("run.mcap"));
     let run = start(run, "run");
     let mut robot = priostack();
     robot
@@ -247,6 +249,19 @@ fn ctl_swaps_retunes_toggles_and_stops_a_running_controller() {
     assert!(
         at_swap.1.iter().any(|v| v.abs() > 1e-4),
         "moving at the swap: {at_swap:?}"
+    );
+    // The recording holds every change at the cycle it took effect; the
+    // replay applies them there and reproduces every command bit for bit.
+    let rep = priostack()
+        .args(["replay"])
+        .arg(dir.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(rep.status.success(), "replay: {}", text(&rep));
+    assert!(
+        String::from_utf8_lossy(&rep.stdout).contains("all commands bit-identical"),
+        "{}",
+        text(&rep)
     );
     // Four swaps (two stacks, two parameters); no fault on the way.
     assert_eq!(s["faults"]["task_errors"], 0, "{s:#}");
