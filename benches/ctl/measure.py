@@ -51,9 +51,11 @@ def request(session, prefix, verb, payload):
     return None, None
 
 
-def controller(binary, stack, port):
-    p = subprocess.Popen([binary, "run", stack, "--in-process", "--listen", f"tcp/127.0.0.1:{port}",
-                          "--seconds", "120"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def controller(binary, stack, port, seconds=120.0, summary=None):
+    cmd = [binary, "run", stack, "--in-process", "--listen", f"tcp/127.0.0.1:{port}", "--seconds", str(seconds)]
+    if summary:
+        cmd += ["--json", summary]
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
@@ -83,6 +85,7 @@ def main():
     ap.add_argument("binary")
     ap.add_argument("--swaps", type=int, default=20)
     ap.add_argument("--stops", type=int, default=5)
+    ap.add_argument("--flood-seconds", type=float, default=8.0)
     args = ap.parse_args()
     folder = tempfile.mkdtemp(prefix="priostack-ctl-bench-")
     prefix = "bench/ctl"
@@ -116,7 +119,45 @@ def main():
         out["stop_applied_ms"].append(a["latency_ms"])
         proc.wait(timeout=30)
         session.close()
-    print(json.dumps({k: summary(v) for k, v in out.items()}, indent=1))
+    result = {k: summary(v) for k, v in out.items()}
+
+    # The cycle with and without a flood of requests: two runs of the same
+    # length, the second with two clients sending `status` queries and
+    # swaps of a broken stack (parsed, then refused, on the ctl thread) as
+    # fast as they are answered or refused busy.
+    import threading
+    for name, flood in (("quiet", False), ("flood", True)):
+        port = free_port()
+        js = os.path.join(folder, f"{name}.json")
+        proc, session = controller(args.binary, proxy, port, args.flood_seconds + 2.0, js)
+        wait_status(session, prefix)
+        stop = threading.Event()
+        sent = [0]
+
+        def flooder(verb, payload):
+            while not stop.is_set():
+                request(session, prefix, verb, payload)
+                sent[0] += 1
+
+        threads = []
+        if flood:
+            bad = {"path": proxy, "text": open(proxy).read().replace("peak_velocity = 0.02", "peak_velocity = -1")}
+            threads = [threading.Thread(target=flooder, args=("status", {})),
+                       threading.Thread(target=flooder, args=("swap", bad)),
+                       threading.Thread(target=flooder, args=("status", {}))]
+            for t in threads:
+                t.start()
+        stdout, _ = proc.communicate(timeout=60)
+        stop.set()
+        for t in threads:
+            t.join()
+        session.close()
+        j = json.load(open(js))
+        busy = [l for l in stdout.splitlines() if l.startswith("ctl:")]
+        result[f"cycle_{name}"] = {"p50_us": j["cycle_us"]["p50"], "p99_us": j["cycle_us"]["p99"],
+                                   "max_us": j["cycle_us"]["max"], "deadline_misses": j["deadline_misses"],
+                                   "cycles": j["cycles"], "requests_answered": sent[0], "busy": busy}
+    print(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":

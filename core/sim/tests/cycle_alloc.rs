@@ -156,3 +156,75 @@ fn control_loop_cycle_allocates_nothing_after_warm_up() {
     );
     println!("0 allocations in {cycles} ControlLoop cycles, {snapshots} snapshots");
 }
+
+/// Remote changes (`priostack ctl`, `core/engine/src/control/remote.rs`)
+/// cost the control thread no allocation: the loop's cycles are counted
+/// while a task is switched off and on every 50 cycles and two stacks are
+/// swapped in (built, and the replaced ones dropped, outside the count, as
+/// the ctl thread does).
+#[test]
+fn remote_changes_are_applied_without_allocating_on_the_control_thread() {
+    use priostack_engine::control::remote::{self, Change, Outcome};
+    use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
+    use priostack_sim::SimPlant;
+    use std::time::Duration;
+
+    let rt = runtime("configs/stacks/proxy_tact.toml");
+    let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
+    let plant = SimPlant::new(&rt, scene, 0, SimConfig::default()).unwrap();
+    let subs = plant.subscribers(&rt);
+    let cmd = plant.command_publisher();
+    let (mut tx, hook) = remote::channel();
+    let mut lp = ControlLoop::new(
+        rt,
+        subs,
+        cmd,
+        Box::new(OnState::new(Duration::from_secs(5))),
+    )
+    .unwrap()
+    .with_config(LoopConfig {
+        until_done: false,
+        ..LoopConfig::default()
+    })
+    .with_hook(hook);
+    let mut run = |lp: &mut ControlLoop, n: usize| -> u64 {
+        let mut allocs = 0;
+        for _ in 0..n {
+            let tick = lp.wait().unwrap();
+            let (end, a) = counted_process(|| lp.cycle(tick));
+            assert_eq!(end.unwrap(), None, "runs on");
+            allocs += a;
+        }
+        allocs
+    };
+    run(&mut lp, 1000);
+    let mut applied = 0;
+    let mut allocs = 0;
+    for round in 0..40 {
+        let change = if round % 20 == 10 {
+            Change::Swap(Box::new(runtime("configs/stacks/tact_same_inputs.toml")))
+        } else {
+            Change::Enable {
+                task: 1,
+                on: round % 2 == 1,
+            }
+        };
+        assert!(tx.submit(change).is_ok());
+        allocs += run(&mut lp, 1);
+        let reply = tx.reply().expect("applied at the next cycle boundary");
+        assert!(
+            matches!(reply.outcome, Outcome::Applied { .. }),
+            "{:?}",
+            reply.outcome
+        );
+        drop(reply.old);
+        applied += 1;
+        allocs += run(&mut lp, 49);
+    }
+    assert_eq!(applied, 40);
+    assert_eq!(lp.runtime().faults().swaps, 2);
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations in 2000 cycles with 40 changes"
+    );
+}

@@ -107,8 +107,80 @@ fn controller(
     (stack, endpoint, run, robot, summary)
 }
 
+/// What the robot received: every change of q̇ from one command to the next
+/// within qdd_max·dt; returns the rows (sequence, q̇).
+fn check_commands(dir: &Path) -> Vec<(u64, Vec<f64>)> {
+    let rows: Vec<(u64, Vec<f64>)> = std::fs::read_to_string(dir.join("commands.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[1].parse().unwrap(),
+                f[4..].iter().map(|v| v.parse().unwrap()).collect(),
+            )
+        })
+        .collect();
+    let (qdd, dt) = (franka_panda_limits().qdd_max, 1e-3);
+    for w in rows.windows(2) {
+        let cycles = w[1].0.saturating_sub(w[0].0).max(1) as f64;
+        for (j, limit) in qdd.iter().enumerate() {
+            let dv = (w[1].1[j] - w[0].1[j]).abs();
+            assert!(
+                dv <= limit * dt * cycles * (1.0 + 1e-9) + 1e-12,
+                "joint {j}: {dv} rad/s over {cycles} cycles at command {}",
+                w[1].0
+            );
+        }
+    }
+    rows
+}
+
+/// `priostack replay DIR/run.mcap` reproduces every command bit for bit.
+fn replays_bit_for_bit(dir: &Path) {
+    let rep = priostack()
+        .args(["replay"])
+        .arg(dir.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(rep.status.success(), "replay: {}", text(&rep));
+    assert!(
+        String::from_utf8_lossy(&rep.stdout).contains("all commands bit-identical"),
+        "{}",
+        text(&rep)
+    );
+}
+
 #[test]
-fn ctl_swaps_retunes_toggles_and_stops_a_running_controller() {
+fn ctl_swaps_retunes_and_toggles_a_moving_controller_which_completes_and_replays() {
+    // The same reach first without changes (remote writes off: every write
+    // refused, status answered), for its duration.
+    let dir0 = temp_dir("ctl-ro");
+    let prefix0 = format!("e2e{}ctlro", std::process::id());
+    let (stack0, endpoint0, run0, robot0, summary0) = controller(&dir0, &prefix0, false);
+    let s = wait_for_controller(&endpoint0, &prefix0);
+    assert_eq!(task_names(&s), ["contact", "trajectory", "avoid"]);
+    for args in [
+        vec!["swap", stack0.to_str().unwrap()],
+        vec!["set", "trajectory.gain", "1.0"],
+        vec!["disable", "avoid"],
+        vec!["stop"],
+    ] {
+        let (ok, a) = ctl(&endpoint0, &prefix0, &args);
+        assert!(!ok, "{args:?}: {a}");
+        assert!(
+            a["error"].as_str().unwrap().contains("allow_remote_writes"),
+            "{a}"
+        );
+    }
+    let run0 = run0.finish(Duration::from_secs(120));
+    let _ = robot0.finish(Duration::from_secs(60));
+    assert!(run0.status.success(), "{}", text(&run0));
+    let base = run_json(&summary0);
+    assert_eq!(base["end"], "done");
+    let base_t = base["time_s"].as_f64().unwrap();
+
     let dir = temp_dir("ctl");
     let prefix = format!("e2e{}ctl", std::process::id());
     let (stack, endpoint, run, robot, summary) = controller(&dir, &prefix, true);
@@ -127,7 +199,6 @@ fn ctl_swaps_retunes_toggles_and_stops_a_running_controller() {
 
     let s0 = wait_for_controller(&endpoint, &prefix);
     assert_eq!(task_names(&s0), ["contact", "trajectory", "avoid"]);
-
     let (ok, a) = ctl(&endpoint, &prefix, &["swap", tact.to_str().unwrap()]);
     assert!(ok, "{a}");
     let c1 = a["cycle"].as_u64().unwrap();
@@ -170,8 +241,7 @@ fn ctl_swaps_retunes_toggles_and_stops_a_running_controller() {
     let (ok, a) = ctl(&endpoint, &prefix, &["disable", "avoid"]);
     assert!(ok, "{a}");
     let (_, s) = ctl(&endpoint, &prefix, &["status"]);
-    let avoid_on = s["tasks"].as_array().unwrap()[2]["enabled"].clone();
-    assert_eq!(avoid_on, false, "{s}");
+    assert_eq!(s["tasks"].as_array().unwrap()[2]["enabled"], false, "{s}");
     let (ok, a) = ctl(&endpoint, &prefix, &["enable", "avoid"]);
     assert!(ok, "{a}");
     // The Python example: eclipse-zenoh alone.
@@ -205,43 +275,23 @@ fn ctl_swaps_retunes_toggles_and_stops_a_running_controller() {
         [true, true, true, false, false, false, true, true, true]
     );
 
-    let (ok, a) = ctl(&endpoint, &prefix, &["stop"]);
-    assert!(ok, "{a}");
-    let run = run.finish(Duration::from_secs(60));
+    // The motion completes, faster than without the changes (peak velocity
+    // 0.03 instead of 0.02 m/s): the parameter change moved the arm.
+    let run = run.finish(Duration::from_secs(120));
     let _ = robot.finish(Duration::from_secs(60));
+    assert!(run.status.success(), "{}", text(&run));
     let s = run_json(&summary);
-    assert_eq!(s["status"], "Stopped", "{s:#}\n{}", text(&run));
+    assert_eq!(s["end"], "done", "{s:#}");
+    assert_eq!(s["faults"]["swaps"], 4, "{s:#}");
+    assert_eq!(s["faults"]["task_errors"], 0, "{s:#}");
+    assert_eq!(s["faults"]["bad_outputs"], 0, "{s:#}");
+    let t = s["time_s"].as_f64().unwrap();
     assert!(
-        s["stop_reason"].as_str().unwrap().contains("requested"),
-        "{s:#}"
+        t < 0.9 * base_t,
+        "{t} s with the changes, {base_t} s without"
     );
-    // What the robot received: every change of q̇ from one command to the
-    // next within qdd_max·dt, across the swaps, the switches and the stop;
-    // the arm was moving when the first swap took effect.
-    let rows: Vec<(u64, Vec<f64>)> = std::fs::read_to_string(dir.join("commands.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[1].parse().unwrap(),
-                f[4..].iter().map(|v| v.parse().unwrap()).collect(),
-            )
-        })
-        .collect();
-    let (qdd, dt) = (franka_panda_limits().qdd_max, 1e-3);
-    for w in rows.windows(2) {
-        let cycles = w[1].0.saturating_sub(w[0].0).max(1) as f64;
-        for (j, limit) in qdd.iter().enumerate() {
-            let dv = (w[1].1[j] - w[0].1[j]).abs();
-            assert!(
-                dv <= limit * dt * cycles * (1.0 + 1e-9) + 1e-12,
-                "joint {j}: {dv} rad/s over {cycles} cycles at command {}",
-                w[1].0
-            );
-        }
-    }
+    // q̇ continuous across every change; moving when the first took effect.
+    let rows = check_commands(&dir);
     let at_swap = rows
         .iter()
         .find(|r| r.0 >= c1)
@@ -252,46 +302,26 @@ fn ctl_swaps_retunes_toggles_and_stops_a_running_controller() {
     );
     // The recording holds every change at the cycle it took effect; the
     // replay applies them there and reproduces every command bit for bit.
-    let rep = priostack()
-        .args(["replay"])
-        .arg(dir.join("run.mcap"))
-        .output()
-        .unwrap();
-    assert!(rep.status.success(), "replay: {}", text(&rep));
-    assert!(
-        String::from_utf8_lossy(&rep.stdout).contains("all commands bit-identical"),
-        "{}",
-        text(&rep)
-    );
-    // Four swaps (two stacks, two parameters); no fault on the way.
-    assert_eq!(s["faults"]["task_errors"], 0, "{s:#}");
-    assert_eq!(s["faults"]["bad_outputs"], 0, "{s:#}");
-    assert_eq!(s["faults"]["swaps"], 4, "{s:#}");
+    replays_bit_for_bit(&dir);
 }
 
 #[test]
-fn without_allow_remote_writes_only_status_is_answered() {
-    let dir = temp_dir("ctl-ro");
-    let prefix = format!("e2e{}ctlro", std::process::id());
-    let (stack, endpoint, run, robot, summary) = controller(&dir, &prefix, false);
-    let s = wait_for_controller(&endpoint, &prefix);
-    assert_eq!(task_names(&s), ["contact", "trajectory", "avoid"]);
-    for args in [
-        vec!["swap", stack.to_str().unwrap()],
-        vec!["set", "trajectory.gain", "1.0"],
-        vec!["disable", "avoid"],
-        vec!["stop"],
-    ] {
-        let (ok, a) = ctl(&endpoint, &prefix, &args);
-        assert!(!ok, "{args:?}: {a}");
-        assert!(
-            a["error"].as_str().unwrap().contains("allow_remote_writes"),
-            "{a}"
-        );
-    }
-    // The motion completes untouched.
-    let run = run.finish(Duration::from_secs(120));
+fn ctl_stop_is_a_safe_stop_that_replays() {
+    let dir = temp_dir("ctl-stop");
+    let prefix = format!("e2e{}ctlstop", std::process::id());
+    let (_, endpoint, run, robot, summary) = controller(&dir, &prefix, true);
+    wait_for_controller(&endpoint, &prefix);
+    let (ok, a) = ctl(&endpoint, &prefix, &["stop"]);
+    assert!(ok, "{a}");
+    let run = run.finish(Duration::from_secs(60));
     let _ = robot.finish(Duration::from_secs(60));
-    assert!(run.status.success(), "{}", text(&run));
-    assert_eq!(run_json(&summary)["end"], "done");
+    assert_eq!(run.status.code(), Some(3), "{}", text(&run));
+    let s = run_json(&summary);
+    assert_eq!(s["status"], "Stopped", "{s:#}");
+    assert!(
+        s["stop_reason"].as_str().unwrap().contains("requested"),
+        "{s:#}"
+    );
+    check_commands(&dir);
+    replays_bit_for_bit(&dir);
 }
