@@ -187,7 +187,7 @@ fn remote_changes_are_applied_without_allocating_on_the_control_thread() {
         ..LoopConfig::default()
     })
     .with_hook(hook);
-    let mut run = |lp: &mut ControlLoop, n: usize| -> u64 {
+    let run = |lp: &mut ControlLoop, n: usize| -> u64 {
         let mut allocs = 0;
         for _ in 0..n {
             let tick = lp.wait().unwrap();
