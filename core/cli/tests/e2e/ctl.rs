@@ -306,11 +306,44 @@ fn ctl_swaps_retunes_and_toggles_a_moving_controller_which_completes_and_replays
 }
 
 #[test]
-fn ctl_stop_is_a_safe_stop_that_replays() {
+fn ctl_stop_is_a_safe_stop_that_replays_and_a_vanished_client_changes_nothing_else() {
     let dir = temp_dir("ctl-stop");
     let prefix = format!("e2e{}ctlstop", std::process::id());
-    let (_, endpoint, run, robot, summary) = controller(&dir, &prefix, true);
+    let (stack, endpoint, run, robot, summary) = controller(&dir, &prefix, true);
     wait_for_controller(&endpoint, &prefix);
+    // A client that goes away before its answer (it waits 1 ms): the
+    // controller applies the swap or never sees the request, and answers the
+    // next one either way.
+    let o = priostack()
+        .args([
+            "ctl",
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+            "--timeout",
+            "0.001",
+        ])
+        .args(["swap", stack.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "no answer within 1 ms: {}",
+        text(&o)
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let (ok, s) = ctl(&endpoint, &prefix, &["status"]);
+    assert!(ok, "{s}");
+    assert!(
+        s["changes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["ok"] == true),
+        "{s}"
+    );
     let (ok, a) = ctl(&endpoint, &prefix, &["stop"]);
     assert!(ok, "{a}");
     let run = run.finish(Duration::from_secs(60));
