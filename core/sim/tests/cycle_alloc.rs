@@ -105,34 +105,44 @@ fn proxy_tact_cycle_allocates_nothing_after_warm_up() {
     );
 }
 
-/// The same through the engine's `ControlLoop`, the loop `run`, `bench` and
-/// embedding programs use: the built-in plant behind the port traits, one
-/// cycle per simulated joint state, sample ages and a monitoring hook. Only
-/// the loop's cycle is counted; the plant steps in the trigger's wait.
-#[test]
-fn control_loop_cycle_allocates_nothing_after_warm_up() {
+/// `rt`'s loop on the built-in plant behind the port traits (pick-and-place
+/// scene, start 1), one cycle per simulated joint state, with `hook`.
+fn sim_loop(
+    rt: priostack_engine::cycle::Runtime,
+    hook: impl priostack_engine::control::Hook + 'static,
+) -> (
+    priostack_engine::control::ControlLoop,
+    priostack_sim::SimPlant,
+) {
     use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
-    use priostack_sim::SimPlant;
-    use std::time::Duration;
-
-    let rt = runtime("configs/stacks/proxy_tact.toml");
     let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
-    let plant = SimPlant::new(&rt, scene, 0, SimConfig::default()).unwrap();
-    let (mon, mut mon_rx) = priostack_engine::monitor::channel(&rt, 200.0, 4);
+    let plant = priostack_sim::SimPlant::new(&rt, scene, 0, SimConfig::default()).unwrap();
     let subs = plant.subscribers(&rt);
     let cmd = plant.command_publisher();
-    let mut lp = ControlLoop::new(
+    let lp = ControlLoop::new(
         rt,
         subs,
         cmd,
-        Box::new(OnState::new(Duration::from_secs(5))),
+        Box::new(OnState::new(std::time::Duration::from_secs(5))),
     )
     .unwrap()
     .with_config(LoopConfig {
         until_done: false,
         ..LoopConfig::default()
     })
-    .with_hook(mon);
+    .with_hook(hook);
+    (lp, plant)
+}
+
+/// The same through the engine's `ControlLoop`, the loop `run`, `bench` and
+/// embedding programs use: the built-in plant behind the port traits, one
+/// cycle per simulated joint state, sample ages and a monitoring hook. Only
+/// the loop's cycle is counted; the plant steps in the trigger's wait.
+#[test]
+fn control_loop_cycle_allocates_nothing_after_warm_up() {
+    let rt = runtime("configs/stacks/proxy_tact.toml");
+    let (mon, mut mon_rx) = priostack_engine::monitor::channel(&rt, 200.0, 4);
+    let (mut lp, plant) = sim_loop(rt, mon);
     for _ in 0..1000 {
         let tick = lp.wait().unwrap();
         lp.cycle(tick).unwrap();
@@ -164,29 +174,11 @@ fn control_loop_cycle_allocates_nothing_after_warm_up() {
 /// the ctl thread does).
 #[test]
 fn remote_changes_are_applied_without_allocating_on_the_control_thread() {
+    use priostack_engine::control::ControlLoop;
     use priostack_engine::control::remote::{self, Change, Outcome};
-    use priostack_engine::control::{ControlLoop, LoopConfig, OnState};
-    use priostack_sim::SimPlant;
-    use std::time::Duration;
 
-    let rt = runtime("configs/stacks/proxy_tact.toml");
-    let scene = Scene::load(&repo("configs/scenes/pick_place.toml")).unwrap();
-    let plant = SimPlant::new(&rt, scene, 0, SimConfig::default()).unwrap();
-    let subs = plant.subscribers(&rt);
-    let cmd = plant.command_publisher();
     let (mut tx, hook) = remote::channel();
-    let mut lp = ControlLoop::new(
-        rt,
-        subs,
-        cmd,
-        Box::new(OnState::new(Duration::from_secs(5))),
-    )
-    .unwrap()
-    .with_config(LoopConfig {
-        until_done: false,
-        ..LoopConfig::default()
-    })
-    .with_hook(hook);
+    let (mut lp, _plant) = sim_loop(runtime("configs/stacks/proxy_tact.toml"), hook);
     let run = |lp: &mut ControlLoop, n: usize| -> u64 {
         let mut allocs = 0;
         for _ in 0..n {

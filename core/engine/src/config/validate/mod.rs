@@ -228,6 +228,33 @@ fn ros2_name(ctx: &Ctx, name: &Spanned<String>, context: &str, what: &str) -> Re
     r.map_err(|e| ctx.invalid(name.span(), context, format!("{what}: {e}")))
 }
 
+/// `v` if it is one of `choices` (value, what it means), else an error
+/// listing them.
+fn one_of(
+    ctx: &Ctx,
+    v: &Spanned<String>,
+    context: &str,
+    key: &str,
+    choices: &[(&str, &str)],
+) -> Result<String> {
+    let s = v.get_ref();
+    if choices.iter().any(|(c, _)| c == s) {
+        return Ok(s.clone());
+    }
+    let list: Vec<String> = choices
+        .iter()
+        .map(|(c, what)| match what {
+            &"" => format!("\"{c}\""),
+            what => format!("\"{c}\" ({what})"),
+        })
+        .collect();
+    Err(ctx.invalid(
+        v.span(),
+        context,
+        format!("`{key}` is {}, not `{s}`", list.join(" or ")),
+    ))
+}
+
 /// `[ros2]`.
 fn ros2(ctx: &Ctx, raw: &RawStack) -> Result<Ros2Section> {
     let mut out = Ros2Section::default();
@@ -259,15 +286,7 @@ fn ros2(ctx: &Ctx, raw: &RawStack) -> Result<Ros2Section> {
         out.router = v.clone();
     }
     if let Some(m) = &r.mode {
-        let v = m.get_ref();
-        if v != "client" && v != "peer" {
-            return Err(ctx.invalid(
-                m.span(),
-                c,
-                format!("`mode` is \"client\" or \"peer\", not `{v}`"),
-            ));
-        }
-        out.mode = v.clone();
+        out.mode = one_of(ctx, m, c, "mode", &[("client", ""), ("peer", "")])?;
     }
     if let Some(n) = &r.node {
         ros2_name(ctx, n, c, "node")?;
@@ -278,17 +297,8 @@ fn ros2(ctx: &Ctx, raw: &RawStack) -> Result<Ros2Section> {
         out.namespace = n.get_ref().clone();
     }
     if let Some(a) = &r.attachment {
-        let v = a.get_ref();
-        if v != "current" && v != "jazzy_0_2_3" {
-            return Err(ctx.invalid(
-                a.span(),
-                c,
-                format!(
-                    "`attachment` is \"current\" (rmw_zenoh >= 0.2.4) or \"jazzy_0_2_3\", not `{v}`"
-                ),
-            ));
-        }
-        out.attachment = v.clone();
+        let kinds = [("current", "rmw_zenoh >= 0.2.4"), ("jazzy_0_2_3", "")];
+        out.attachment = one_of(ctx, a, c, "attachment", &kinds)?;
     }
     if let Some(t) = &r.stop_topic {
         ros2_name(ctx, t, c, "stop_topic")?;
@@ -299,15 +309,11 @@ fn ros2(ctx: &Ctx, raw: &RawStack) -> Result<Ros2Section> {
         out.monitor_topic = t.get_ref().clone();
     }
     if let Some(t) = &r.stamps {
-        let v = t.get_ref();
-        if v != "header" && v != "source" {
-            return Err(ctx.invalid(
-                t.span(),
-                c,
-                format!("`stamps` is \"header\" (header.stamp) or \"source\" (the publication time), not `{v}`"),
-            ));
-        }
-        out.stamps = v.clone();
+        let kinds = [
+            ("header", "header.stamp"),
+            ("source", "the publication time"),
+        ];
+        out.stamps = one_of(ctx, t, c, "stamps", &kinds)?;
     }
     Ok(out)
 }
