@@ -1,6 +1,6 @@
-"""rmw_zenoh's wire conventions in Python, written from rmw_zenoh's design
-document (docs/design.md of ros2/rmw_zenoh, Jazzy 0.2.x / Kilted 0.6.x), not
-from priostack's code, so that the tests talk to priostack the way a ROS 2
+"""rmw_zenoh's wire conventions in Python (Jazzy 0.2.x / Kilted 0.6.x, as
+docs/ROS2.md states them with their sources), written independently of
+priostack's Rust code, so that the tests talk to priostack the way a ROS 2
 node on rmw_zenoh_cpp does:
 
 - data key expression  <domain>/<topic without outer slashes>/<pkg>::msg::dds_::<Name>_/<RIHS01 hash>

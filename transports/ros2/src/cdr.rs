@@ -78,7 +78,7 @@ impl<'a> Reader<'a> {
 
     fn take(&mut self, align: usize, n: usize) -> Result<&'a [u8], CdrError> {
         if n == 0 {
-            // An empty array is not padded (Fast-CDR returns before aligning).
+            // An empty array is not padded (docs/ROS2.md, "Payload and attachment").
             return Ok(&[]);
         }
         let start = self.at.next_multiple_of(align);

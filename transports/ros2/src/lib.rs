@@ -2,8 +2,8 @@
 //! [`Publisher`] over zenoh, wire-compatible with `rmw_zenoh_cpp` (ROS 2
 //! Jazzy and Kilted), so that a controller joins the robot's ROS 2 system
 //! with no bridge node and no ROS installation. `docs/ROS2.md` is the
-//! user's page; what rmw_zenoh expects, and where each fact comes from, is
-//! in the module docs:
+//! user's page and says where each fact about rmw_zenoh comes from; the
+//! modules implement them:
 //!
 //! - data key expressions `<domain>/<topic>/<dds type>/<RIHS01 hash>`
 //!   ([`names`], [`typehash`]);

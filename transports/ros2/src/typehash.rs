@@ -1,7 +1,7 @@
 //! ROS 2 type descriptions of the messages priostack speaks and their
-//! RIHS01 hashes (REP 2011, "type description distribution"; the hash
-//! `rosidl_generator_type_description` writes into every generated type
-//! support and rmw_zenoh puts into every key expression).
+//! RIHS01 hashes: the hash every generated ROS 2 type support carries and
+//! rmw_zenoh puts into every key expression (docs/ROS2.md, "Key expressions
+//! and type hashes", names the sources).
 //!
 //! RIHS01 is the SHA-256 of one JSON text: `{"type_description": T,
 //! "referenced_type_descriptions": [R...]}` where T is the type's
@@ -11,8 +11,8 @@
 //! "nested_type_name": ..}}]}` (the fields' default values removed),
 //! serialised by Python's `json.dumps` with separators `", "` and `": "`,
 //! keys in that order, ASCII only. Checked against the hashes `rosbags`
-//! computes independently (`transports/ros2/tests/rosbags.rs`) and against
-//! the hash rmw_zenoh's design document shows for `std_msgs/msg/String`.
+//! computes independently and the published ones
+//! (`transports/ros2/tests/rosbags.rs`).
 
 use sha2::{Digest, Sha256};
 use std::fmt::Write as _;

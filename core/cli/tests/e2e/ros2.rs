@@ -1,7 +1,7 @@
 //! ROS 2 over rmw_zenoh, end to end, with no ROS installed: a zenoh router
 //! standing in for `rmw_zenohd`, the Python "ROS 2 robot" of
 //! `examples/ros2_robot_python` (rmw_zenoh's key expressions, attachments
-//! and liveliness tokens written from its design document; CDR and type
+//! and liveliness tokens as docs/ROS2.md states them; CDR and type
 //! hashes from PyPI `rosbags`, GIDs from PyPI `xxhash`) and `priostack run`
 //! on a `ros2` stack, three processes on loopback. The robot integrates
 //! the commands it receives, so the loop is closed through ROS 2 messages.
