@@ -120,17 +120,17 @@ struct Rig {
     client: Running,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn rig(
+/// `priostack run STACK` listening on `endpoint` (its JSON summary to
+/// `summary`, then `run_extra`) and `sim-robot` on `transport` with
+/// `robot_args`, both at SCHED_FIFO 20 where allowed.
+fn run_and_robot(
     stack: &Path,
-    prefix: &str,
     endpoint: &str,
     summary: &Path,
+    run_extra: &[&std::ffi::OsStr],
     transport: &str,
     robot_args: &[&str],
-    client_summary: &Path,
-    client_timeout: &str,
-) -> Rig {
+) -> (Running, Running) {
     let mut run = priostack();
     run.args(["run", stack.to_str().unwrap(), "--listen", endpoint])
         .args([
@@ -139,6 +139,7 @@ fn rig(
             "--startup-timeout",
             "30",
         ])
+        .args(run_extra)
         .args(rt_args("20"));
     let run = start(run, "run");
     let mut robot = priostack();
@@ -156,7 +157,21 @@ fn rig(
     if transport == "zenoh" {
         robot.args(["--connect", endpoint]);
     }
-    let robot = start(robot, "sim-robot");
+    (run, start(robot, "sim-robot"))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rig(
+    stack: &Path,
+    prefix: &str,
+    endpoint: &str,
+    summary: &Path,
+    transport: &str,
+    robot_args: &[&str],
+    client_summary: &Path,
+    client_timeout: &str,
+) -> Rig {
+    let (run, robot) = run_and_robot(stack, endpoint, summary, &[], transport, robot_args);
     let mut client = Command::new(python());
     client
         .arg(repo().join("examples/monitor_python/monitor.py"))

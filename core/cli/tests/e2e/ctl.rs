@@ -73,37 +73,23 @@ fn controller(
     std::fs::write(&stack, text).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let summary = dir.join("run.json");
-    let mut run = priostack();
-    run.args(["run", stack.to_str().unwrap(), "--listen", &endpoint])
-        .args([
-            "--json",
-            summary.to_str().unwrap(),
-            "--startup-timeout",
-            "30",
-        ])
-        .arg("--record")
-        .arg(dir.join("run.mcap"));
-    let run = start(run, "run");
-    let mut robot = priostack();
-    robot
-        .args([
-            "sim-robot",
-            "--stack",
-            stack.to_str().unwrap(),
-            "--start",
-            "1",
-        ])
-        .args([
-            "--transport",
-            "iceoryx2",
+    let record = dir.join("run.mcap");
+    let log = dir.join("commands.csv");
+    let (run, robot) = run_and_robot(
+        &stack,
+        &endpoint,
+        &summary,
+        &["--record".as_ref(), record.as_os_str()],
+        "iceoryx2",
+        &[
             "--exit-after-idle",
             "3",
             "--seconds",
             "120",
-        ])
-        .arg("--command-log")
-        .arg(dir.join("commands.csv"));
-    let robot = start(robot, "sim-robot");
+            "--command-log",
+            log.to_str().unwrap(),
+        ],
+    );
     (stack, endpoint, run, robot, summary)
 }
 
