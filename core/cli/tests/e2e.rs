@@ -120,6 +120,45 @@ struct Rig {
     client: Running,
 }
 
+/// `sim-robot --command-log`'s file: (sequence, flags, q̇) per command.
+fn command_log(path: &Path) -> Vec<(u64, u32, Vec<f64>)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[1].parse().unwrap(),
+                f[3].parse().unwrap(),
+                f[4..].iter().map(|v| v.parse().unwrap()).collect(),
+            )
+        })
+        .collect()
+}
+
+/// Every change of q̇ from one logged command to the next within the
+/// Panda's `qdd_max·dt` per cycle between them.
+fn assert_steps_within_qdd_max(rows: &[(u64, u32, Vec<f64>)]) {
+    let (qdd, dt) = (
+        priostack_engine::compose::franka_panda_limits().qdd_max,
+        1e-3,
+    );
+    for w in rows.windows(2) {
+        let cycles = w[1].0.saturating_sub(w[0].0).max(1) as f64;
+        for (j, limit) in qdd.iter().enumerate() {
+            let dv = (w[1].2[j] - w[0].2[j]).abs();
+            assert!(
+                dv <= limit * dt * cycles * (1.0 + 1e-9) + 1e-12,
+                "joint {j}: {dv} rad/s over {cycles} cycles at command {} ({:?} -> {:?})",
+                w[1].0,
+                w[0].2,
+                w[1].2
+            );
+        }
+    }
+}
+
 /// `priostack run STACK` listening on `endpoint` (its JSON summary to
 /// `summary`, then `run_extra`) and `sim-robot` on `transport` with
 /// `robot_args`, both at SCHED_FIFO 20 where allowed.
@@ -274,7 +313,6 @@ fn reach_over_zenoh() {
 /// monitoring client saw the reason, naming the plugin.
 #[test]
 fn an_isolated_plugin_segfaulting_mid_motion_brakes_the_robot_within_limits() {
-    use priostack_engine::compose::franka_panda_limits;
     use priostack_engine::wire::COMMAND_FLAG_STOPPING;
     let dir = temp_dir("segv");
     let prefix = format!("e2e{}segv", std::process::id());
@@ -329,20 +367,8 @@ fn an_isolated_plugin_segfaulting_mid_motion_brakes_the_robot_within_limits() {
         "{reason}"
     );
 
-    // What the robot received: (sequence, flags, qdot).
-    let rows: Vec<(u64, u32, Vec<f64>)> = std::fs::read_to_string(&log)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[1].parse().unwrap(),
-                f[3].parse().unwrap(),
-                f[4..].iter().map(|v| v.parse().unwrap()).collect(),
-            )
-        })
-        .collect();
+    // What the robot received.
+    let rows = command_log(&log);
     let first_stop = rows
         .iter()
         .position(|r| r.1 & COMMAND_FLAG_STOPPING != 0)
@@ -353,19 +379,7 @@ fn an_isolated_plugin_segfaulting_mid_motion_brakes_the_robot_within_limits() {
             .any(|r| r.2.iter().any(|v| v.abs() > 1e-4)),
         "the arm was moving before the crash"
     );
-    let (qdd, dt) = (franka_panda_limits().qdd_max, 1e-3);
-    for w in rows[first_stop.saturating_sub(1)..].windows(2) {
-        let cycles = w[1].0.saturating_sub(w[0].0).max(1) as f64;
-        for (j, limit) in qdd.iter().enumerate() {
-            let dv = (w[1].2[j] - w[0].2[j]).abs();
-            assert!(
-                dv <= limit * dt * cycles * (1.0 + 1e-9) + 1e-12,
-                "joint {j}: {dv} rad/s over {cycles} cycles ({:?} -> {:?})",
-                w[0].2,
-                w[1].2
-            );
-        }
-    }
+    assert_steps_within_qdd_max(&rows[first_stop.saturating_sub(1)..]);
     let last = rows.last().unwrap();
     assert!(
         last.1 & COMMAND_FLAG_STOPPING != 0 && last.2.iter().all(|v| *v == 0.0),

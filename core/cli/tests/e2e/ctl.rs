@@ -4,7 +4,6 @@
 //! that keep the old stack running, and a remote stop.
 
 use super::*;
-use priostack_engine::compose::franka_panda_limits;
 
 /// `priostack ctl --json ARGS` against the controller: (accepted, answer).
 fn ctl(endpoint: &str, prefix: &str, args: &[&str]) -> (bool, Value) {
@@ -93,33 +92,10 @@ fn controller(
     (stack, endpoint, run, robot, summary)
 }
 
-/// What the robot received: every change of q̇ from one command to the next
-/// within qdd_max·dt; returns the rows (sequence, q̇).
-fn check_commands(dir: &Path) -> Vec<(u64, Vec<f64>)> {
-    let rows: Vec<(u64, Vec<f64>)> = std::fs::read_to_string(dir.join("commands.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[1].parse().unwrap(),
-                f[4..].iter().map(|v| v.parse().unwrap()).collect(),
-            )
-        })
-        .collect();
-    let (qdd, dt) = (franka_panda_limits().qdd_max, 1e-3);
-    for w in rows.windows(2) {
-        let cycles = w[1].0.saturating_sub(w[0].0).max(1) as f64;
-        for (j, limit) in qdd.iter().enumerate() {
-            let dv = (w[1].1[j] - w[0].1[j]).abs();
-            assert!(
-                dv <= limit * dt * cycles * (1.0 + 1e-9) + 1e-12,
-                "joint {j}: {dv} rad/s over {cycles} cycles at command {}",
-                w[1].0
-            );
-        }
-    }
+/// What the robot received, every step checked against qdd_max·dt.
+fn check_commands(dir: &Path) -> Vec<(u64, u32, Vec<f64>)> {
+    let rows = command_log(&dir.join("commands.csv"));
+    assert_steps_within_qdd_max(&rows);
     rows
 }
 
@@ -283,7 +259,7 @@ fn ctl_swaps_retunes_and_toggles_a_moving_controller_which_completes_and_replays
         .find(|r| r.0 >= c1)
         .expect("commands after the first swap");
     assert!(
-        at_swap.1.iter().any(|v| v.abs() > 1e-4),
+        at_swap.2.iter().any(|v| v.abs() > 1e-4),
         "moving at the swap: {at_swap:?}"
     );
     // The recording holds every change at the cycle it took effect; the
