@@ -1,6 +1,7 @@
 //! `priostack experiment`: the paper's comparison (Section IV, Table I): every
 //! stack × start × seeded repetition in lockstep, in parallel on the cores.
 
+use crate::experiment_external::ExternalPlant;
 use crate::plot;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -35,9 +36,26 @@ pub struct ExperimentArgs {
     /// Also write every run as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Output folder: table.md, table.csv, runs.csv and one figure per stack and start (first repetition).
-    #[arg(long, default_value = "out/experiment")]
-    pub out: PathBuf,
+    /// Output folder: table.md, table.csv, runs.csv and one figure per stack
+    /// and start (first repetition) [default: out/experiment, with
+    /// `--plant mujoco` out/experiment-mujoco].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The plant: the built-in simulator in lockstep, or MuJoCo
+    /// (`examples/mujoco_plant/plant.py`) in simulated time over iceoryx2,
+    /// one plant process per run.
+    #[arg(long, value_enum, default_value_t = PlantArg::Builtin)]
+    pub plant: PlantArg,
+    /// With `--plant mujoco`: the Python with the plant's packages.
+    #[arg(long, default_value = "target/py-venv/bin/python")]
+    pub python: PathBuf,
+    /// With `--plant mujoco`: the plant script.
+    #[arg(long, default_value = "examples/mujoco_plant/plant.py")]
+    pub plant_script: PathBuf,
+    /// With `--plant mujoco`: wall-clock seconds without a new joint state
+    /// that end a run.
+    #[arg(long, default_value_t = 10.0)]
+    pub plant_timeout: f64,
     /// Parallel runs (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -46,8 +64,18 @@ pub struct ExperimentArgs {
     pub timeout: f64,
     /// Damping of the simulated arm's contact admittance, N·m·s/rad: obstacles
     /// push the arm back by contact torque / damping (`inf`: kinematic arm).
+    /// Built-in plant only.
     #[arg(long, default_value_t = 20.0)]
     pub joint_damping: f64,
+}
+
+/// `--plant` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlantArg {
+    /// The built-in simulator, in lockstep in this process.
+    Builtin,
+    /// MuJoCo, a process per run, in simulated time over iceoryx2.
+    Mujoco,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -93,6 +121,18 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             }
         }
     }
+    let out_dir = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(match args.plant {
+            PlantArg::Builtin => "out/experiment",
+            PlantArg::Mujoco => "out/experiment-mujoco",
+        })
+    });
+    let external = (args.plant == PlantArg::Mujoco).then(|| ExternalPlant {
+        python: args.python.clone(),
+        script: args.plant_script.clone(),
+        dir: out_dir.join("plant"),
+        plant_timeout: args.plant_timeout,
+    });
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -113,17 +153,25 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             .collect(),
     );
     std::thread::scope(|scope| {
-        for _ in 0..jobs.min(specs.len()) {
-            scope.spawn(|| {
+        for lane in 0..jobs.min(specs.len()) {
+            let (next, results, bar, specs, external, stop) =
+                (&next, &results, &bar, &specs, &external, &stop);
+            scope.spawn(move || {
                 loop {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(spec) = specs.get(i) else { break };
-                    let supervision = Supervision {
-                        stop: Some(stop.clone()),
-                        on_stall: Some(Box::new(crate::exit::on_stall)),
+                    let r = match &external {
+                        None => {
+                            let supervision = Supervision {
+                                stop: Some(stop.clone()),
+                                on_stall: Some(Box::new(crate::exit::on_stall)),
+                            };
+                            experiment::run_supervised(spec, |_| {}, |_, _, _, _| {}, supervision)
+                                .map_err(|e| format!("{e}"))
+                        }
+                        Some(plant) => crate::experiment_external::run(spec, plant, i, lane)
+                            .map_err(|e| format!("{e:#}")),
                     };
-                    let r = experiment::run_supervised(spec, |_| {}, |_, _, _, _| {}, supervision)
-                        .map_err(|e| format!("{e}"));
                     bar.inc(1);
                     results.lock().expect("no poisoned lock")[i] = Some(r);
                 }
@@ -139,15 +187,14 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         .collect::<Result<_, _>>()
         .map_err(anyhow::Error::msg)?;
 
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let mut table = String::new();
     table.push_str(
-        "| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success | unsensed contact [s] (ground truth) |\n",
+        "| Start | Controller | t [s] (avg ± std) | t_c [s] (avg ± std) | mean ‖e‖ [m] (avg ± std) | success | contact [s] (ground truth) | unsensed contact [s] (ground truth) |\n",
     );
-    table.push_str("|---|---|---|---|---|---|---|\n");
+    table.push_str("|---|---|---|---|---|---|---|---|\n");
     let mut csv = String::from(
-        "start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs,unsensed_mean,unsensed_std\n",
+        "start,stack,t_mean,t_std,tc_mean,tc_std,e_mean,e_std,success,runs,contact_mean,contact_std,unsensed_mean,unsensed_std\n",
     );
     for &start in &args.starts {
         for stack in &args.stacks {
@@ -160,30 +207,31 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             let (tc, tcs) = mean_std(&pick(|r| r.t_c));
             let (e, es) = mean_std(&pick(|r| r.mean_e));
             let (un, uns) = mean_std(&pick(|r| r.t_unsensed));
+            let (ct, cts) = mean_std(&pick(|r| r.t_contact));
             let ok = runs.iter().filter(|r| r.success).count();
             let name = experiment::stem(stack);
             table.push_str(&format!(
-                "| {start} | {name} | {t:.2} ± {ts:.2} | {tc:.2} ± {tcs:.2} | {e:.4} ± {es:.4} | {ok}/{} | {un:.1} ± {uns:.1} |\n",
+                "| {start} | {name} | {t:.2} ± {ts:.2} | {tc:.2} ± {tcs:.2} | {e:.4} ± {es:.4} | {ok}/{} | {ct:.1} ± {cts:.1} | {un:.1} ± {uns:.1} |\n",
                 runs.len()
             ));
             csv.push_str(&format!(
-                "{start},{name},{t:.3},{ts:.3},{tc:.3},{tcs:.3},{e:.5},{es:.5},{ok},{}\n",
+                "{start},{name},{t:.3},{ts:.3},{tc:.3},{tcs:.3},{e:.5},{es:.5},{ok},{},{ct:.3},{cts:.3},{un:.3},{uns:.3}\n",
                 runs.len()
             ));
         }
     }
     println!("\n{table}");
-    std::fs::write(args.out.join("table.md"), &table)?;
-    std::fs::write(args.out.join("table.csv"), &csv)?;
-    let mut runs_csv = std::io::BufWriter::new(std::fs::File::create(args.out.join("runs.csv"))?);
+    std::fs::write(out_dir.join("table.md"), &table)?;
+    std::fs::write(out_dir.join("table.csv"), &csv)?;
+    let mut runs_csv = std::io::BufWriter::new(std::fs::File::create(out_dir.join("runs.csv"))?);
     writeln!(
         runs_csv,
-        "stack,start,rep,seed,t,t_c,mean_e,success,waypoints,max_dqdot,max_penetration,failure"
+        "stack,start,rep,seed,t,t_c,mean_e,success,waypoints,max_dqdot,max_penetration,t_contact,t_unsensed,failure"
     )?;
     for r in &results {
         writeln!(
             runs_csv,
-            "{},{},{},{},{:.3},{:.3},{:.5},{},{},{:.6},{:.4},{:.3},{}",
+            "{},{},{},{},{:.3},{:.3},{:.5},{},{},{:.6},{:.4},{:.3},{:.3},{}",
             r.stack_name,
             r.spec.start + 1,
             r.spec.seed,
@@ -195,6 +243,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             r.waypoints,
             r.max_dqdot,
             r.max_penetration,
+            r.t_contact,
             r.t_unsensed,
             r.failure.as_deref().unwrap_or("")
         )?;
@@ -202,7 +251,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     runs_csv.flush()?;
     for r in results.iter().filter(|r| r.spec.seed == 1) {
         let stem = format!("{}_start{}", r.stack_name, r.spec.start + 1);
-        plot::write_run(r, crate::sim::d_bar(&r.spec.stack), &args.out, &stem)?;
+        plot::write_run(r, crate::sim::d_bar(&r.spec.stack), &out_dir, &stem)?;
     }
     if let Some(path) = &args.json {
         let runs: Vec<_> = results
@@ -212,6 +261,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                     "stack": r.stack_name, "start": r.spec.start + 1, "rep": r.spec.seed, "seed": r.spec.seed,
                     "t": r.t, "t_c": r.t_c, "mean_e": r.mean_e, "success": r.success,
                     "waypoints": r.waypoints, "max_dqdot": r.max_dqdot, "t_unsensed": r.t_unsensed,
+                    "t_contact": r.t_contact,
                     "max_penetration": r.max_penetration, "failure": r.failure,
                 })
             })
@@ -236,7 +286,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         "{} runs in {:.1} s; results in {}",
         results.len(),
         started.elapsed().as_secs_f64(),
-        args.out.display()
+        out_dir.display()
     );
     // The worst ending decides the exit: a signal, a safe stop, a timeout,
     // a dropped task.

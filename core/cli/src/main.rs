@@ -10,6 +10,7 @@ mod ctl;
 mod ctl_server;
 mod exit;
 mod experiment;
+mod experiment_external;
 mod monitor_server;
 mod monitor_view;
 mod new_plugin;

@@ -54,3 +54,45 @@ pub fn policy() -> &'static str {
         "default"
     }
 }
+
+/// Let the calling thread's short sleeps end on time: a sim-time loop
+/// waits for the plant's next state in sleeps of tens of microseconds
+/// (`OnState`), which Linux's default 50 µs timer slack would stretch to
+/// about 70 µs each, and a lockstep pair waits on each other every step.
+/// Best effort: without it the run is only slower.
+pub fn fine_timer_slack() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument (nanoseconds)
+    // and changes only the calling thread's timer slack.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1000 as libc::c_ulong);
+    }
+}
+
+/// Pin the calling thread (and the processes it starts from now on, which
+/// inherit its mask) to CPU `cpu` of the ones this process may use. A
+/// lockstep pair (controller thread and plant process) on one core hands
+/// the core back and forth; two pairs unpinned migrate between the cores
+/// and wake each other's caches up. Best effort.
+pub fn pin_to_cpu(cpu: usize) {
+    #[cfg(target_os = "linux")]
+    // SAFETY: `set` is a zero-initialised cpu_set_t that outlives the calls;
+    // pid 0 names the calling thread; CPU_SET writes within the set.
+    unsafe {
+        let mut allowed: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut allowed) != 0 {
+            return;
+        }
+        let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &allowed))
+            .collect();
+        if cpus.is_empty() {
+            return;
+        }
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpus[cpu % cpus.len()], &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = cpu;
+}

@@ -18,6 +18,7 @@ use priostack_engine::control::{
 };
 use priostack_engine::cycle::Runtime;
 use priostack_engine::io::{Publisher, Subscriber};
+use priostack_engine::metrics::{PaperMeter, PaperMetrics};
 use priostack_engine::monitor::{self, MonitorCounters};
 use priostack_engine::wire;
 use std::path::PathBuf;
@@ -42,6 +43,16 @@ pub struct RunArgs {
     /// Give up when no joint state arrives within this many seconds.
     #[arg(long, default_value_t = 10.0)]
     pub startup_timeout: f64,
+    /// Simulated time (an external simulator: MuJoCo, Gazebo, Isaac): one
+    /// cycle per new joint state, the controller's clock being that state's
+    /// stamp (ns of simulated time from 0), as fast as the plant answers
+    /// (docs/PAYLOADS.md, "Sim time"). Freshness is judged in simulated time.
+    #[arg(long, conflicts_with = "in_process")]
+    pub sim_time: bool,
+    /// With --sim-time: end the run when the plant publishes no new joint
+    /// state for this many wall-clock seconds.
+    #[arg(long, default_value_t = 5.0, requires = "sim_time")]
+    pub plant_timeout: f64,
     /// Write a JSON summary (cycle times, deadline misses, sample ages,
     /// faults) here.
     #[arg(long)]
@@ -80,15 +91,21 @@ pub fn run(args: &RunArgs) -> Result<()> {
         )
     } else {
         let (subs, cmd) = transport_ports(&runtime, &mut io, &path)?;
-        (
-            ControlLoop::new(runtime, subs, cmd, Box::new(RealTime::new(rate)))?,
-            None,
-        )
+        let trigger: Box<dyn priostack_engine::control::Trigger> = if args.sim_time {
+            Box::new(OnState::new(Duration::from_secs_f64(args.plant_timeout)))
+        } else {
+            Box::new(RealTime::new(rate))
+        };
+        (ControlLoop::new(runtime, subs, cmd, trigger)?, None)
     };
     let mut lp = lp.with_config(LoopConfig {
         max_time: args.seconds,
         ..LoopConfig::default()
     });
+
+    // Table I as the controller sees it (`paper` in --json).
+    let (meter, paper) = PaperMeter::hook(lp.runtime());
+    lp.add_hook(Box::new(meter));
 
     let recording = match &args.record {
         Some(p) => {
@@ -119,15 +136,18 @@ pub fn run(args: &RunArgs) -> Result<()> {
         None => None,
     };
     if plant.is_none() {
-        describe_wiring(lp.runtime());
+        describe_wiring(lp.runtime(), args.sim_time);
         lp.wait_for_state(Duration::from_secs_f64(args.startup_timeout))?;
     }
     crate::signals::stop_on_signals(lp.stop_handle())?;
     // The stall watchdog brakes through a publisher of its own (the loop's
     // is held by the stalled thread); in-process, the plant stalls with the
-    // loop and only the exit is left.
+    // loop and only the exit is left, and a plant in sim time does not step
+    // without the command answering its last state (so it holds still), nor
+    // would it take wall-clock stamps.
     let brake = match plant {
         Some(_) => None,
+        None if args.sim_time => None,
         None => {
             let rt = lp.runtime();
             let out = &rt.stack().output;
@@ -150,6 +170,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
             .context("starting the stall watchdog")?;
     if let Some(p) = args.rt_priority {
         crate::realtime::enter(p)?;
+    }
+    if args.sim_time {
+        crate::realtime::fine_timer_slack();
     }
     let summary = lp.run()?;
     if let Some(c) = ctl.as_ref().filter(|c| c.busy() > 0) {
@@ -220,13 +243,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
             }),
         );
     }
-    report(args, lp.runtime(), &summary, monitor.as_ref(), ports)?;
+    let paper = paper.lock().ok().and_then(|m| *m);
+    report(args, lp.runtime(), &summary, monitor.as_ref(), ports, paper)?;
     crate::exit::of_runtime(lp.runtime(), summary.end == LoopEnd::Requested)
 }
 
 /// One subscriber per input on the transport it declares, and the command
 /// publisher of `[output]`.
-fn transport_ports(runtime: &Runtime, io: &mut Endpoints, path: &str) -> Result<Ports> {
+pub(crate) fn transport_ports(runtime: &Runtime, io: &mut Endpoints, path: &str) -> Result<Ports> {
     let stack = runtime.stack();
     let mut subs = Vec::new();
     for (i, name) in runtime.input_names().enumerate() {
@@ -250,7 +274,7 @@ fn transport_ports(runtime: &Runtime, io: &mut Endpoints, path: &str) -> Result<
     Ok((subs, cmd))
 }
 
-fn describe_wiring(rt: &Runtime) {
+fn describe_wiring(rt: &Runtime, sim_time: bool) {
     let stack = rt.stack();
     let state = stack
         .inputs
@@ -258,9 +282,13 @@ fn describe_wiring(rt: &Runtime) {
         .find(|i| i.kind == priostack_engine::config::InputKind::JointState)
         .map_or("?", |i| i.topic.as_str());
     println!(
-        "running {} at {} Hz: joint state on `{state}`, command on `{}`{}",
+        "running {} {}: joint state on `{state}`, command on `{}`{}",
         stack.path.display(),
-        stack.robot.rate_hz,
+        if sim_time {
+            "in simulated time (one cycle per joint state, the clock its stamp)".to_owned()
+        } else {
+            format!("at {} Hz", stack.robot.rate_hz)
+        },
         stack.output.topic,
         if stack.monitor.enabled {
             format!(", monitoring under `{}`", stack.monitor.key_prefix)
@@ -316,6 +344,7 @@ fn report(
     s: &LoopSummary,
     monitor: Option<&MonitorCounters>,
     ports: serde_json::Map<String, serde_json::Value>,
+    paper: Option<PaperMetrics>,
 ) -> Result<()> {
     let done = s.end == priostack_engine::control::LoopEnd::Done;
     let stats = &s.stats.cycle;
@@ -389,6 +418,8 @@ fn report(
             },
             "monitor": {"sent": sent, "dropped": dropped},
             "scheduling": crate::realtime::policy(),
+            "clock": if args.sim_time || args.in_process { "sim" } else { "wall" },
+            "paper": paper,
             "q_final": s.q_final,
             "command_final": s.command_final,
         });

@@ -164,6 +164,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
     println!("mean ‖e‖:   {:.4} m", result.mean_e);
     println!("waypoints:  {}", result.waypoints);
     println!(
+        "contact:    {:.2} s with any part of the arm inside an obstacle (ground truth)",
+        result.t_contact
+    );
+    println!(
         "unsensed:   {:.2} s with a link without skin inside an obstacle (ground truth)",
         result.t_unsensed
     );

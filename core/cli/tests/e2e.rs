@@ -744,3 +744,6 @@ mod ros2;
 
 #[path = "e2e/ctl.rs"]
 mod ctl;
+
+#[path = "e2e/mujoco.rs"]
+mod mujoco;

@@ -25,4 +25,5 @@ pub mod config;
 pub mod control;
 pub mod cycle;
 pub mod host;
+pub mod metrics;
 pub mod monitor;

@@ -352,3 +352,51 @@ fn wiring_errors_are_refused_with_a_reason() {
         "{err}"
     );
 }
+
+/// Records the joint positions each cycle computed with.
+#[derive(Clone, Default)]
+struct SeenQ(Arc<Mutex<Vec<f64>>>);
+
+impl Hook for SeenQ {
+    fn after_cycle(&mut self, cycle: &CycleView<'_>) {
+        self.0.lock().unwrap().push(cycle.q[0]);
+    }
+}
+
+#[test]
+fn a_refused_joint_state_is_discarded_and_the_cycle_runs_on_the_last_accepted_one() {
+    let (lp, mut robot, clock) = wired("loop-refused-state");
+    let seen = SeenQ::default();
+    let mut lp = lp.with_hook(seen.clone());
+    let tick = Tick {
+        overrun: false,
+        consecutive: 0,
+    };
+    for k in 0..20u64 {
+        clock.lock().unwrap().cycle = k;
+        if k == 10 {
+            // A state stamped 5 ms back (a replay, a clock jump) with a
+            // joint 0.5 rad away: refused, and its q must not be used.
+            robot.q[0] += 0.5;
+            robot.publish(5e-3, false);
+            robot.q[0] -= 0.5;
+        } else {
+            robot.publish(k as f64 * 1e-3, true);
+        }
+        assert_eq!(lp.cycle(tick).unwrap(), None, "cycle {k}");
+        let _ = robot.command();
+    }
+    let seen = seen.0.lock().unwrap();
+    assert_eq!(seen.len(), 20);
+    assert!(
+        seen.iter().all(|q0| *q0 == READY[0]),
+        "every cycle used an accepted state's q: {seen:?}"
+    );
+    let rt = lp.runtime();
+    assert_eq!(rt.faults().rejected_samples, 1);
+    assert_eq!(
+        rt.status(),
+        Status::Running,
+        "one refused state is no fault"
+    );
+}

@@ -2,7 +2,8 @@
 //! a scene from a start pose, with the metrics of Table I (`t`, `t_c`, mean
 //! ‖e‖) and the signals of Fig. 6 recorded as a time series.
 //!
-//! Metrics, as in the paper:
+//! Metrics, as in the paper (measured by `priostack_engine::metrics`, the
+//! same meter `priostack run` reports against an external plant):
 //! - `t`: time until the trajectory task reports done (back at S after C);
 //! - `t_c`: time during which the skin reports at least one contact (taxels
 //!   above the perception threshold);
@@ -18,6 +19,7 @@ use crate::{Scene, SceneError, SimConfig};
 use priostack_engine::config::{ConfigError, InputKind, Stack};
 use priostack_engine::control::{OnStall, StallWatchdog, StopHandle};
 use priostack_engine::cycle::{BuildError, InputSample, Runtime, Status};
+use priostack_engine::metrics::{PaperMeter, PaperMetrics};
 use priostack_engine::robot::Body;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -92,6 +94,9 @@ pub struct RunResult {
     pub max_penetration: f64,
     /// Ground truth: time with a link without skin inside a box, s.
     pub t_unsensed: f64,
+    /// Ground truth: time with any part of the arm in contact with a box
+    /// (sensed or not), s.
+    pub t_contact: f64,
     /// Why the run failed, if it did.
     pub failure: Option<String>,
     /// How it ended.
@@ -182,7 +187,6 @@ pub fn run_supervised(
     supervision: Supervision,
 ) -> Result<RunResult, RunError> {
     let stack = Stack::load(&spec.stack)?;
-    let stack_name = stem(&spec.stack);
     let runtime = priostack_plugin_host::runtime(stack)?;
     let scene = Scene::load(&spec.scene)?;
     let config = SimConfig {
@@ -206,22 +210,11 @@ pub fn run_supervised(
         None => None,
     };
     let rt = &ls.runtime;
-    let traj = task_by_plugin(rt, "trajectory")
+    let mut meter = RunMeter::new(rt, spec.record_every, 0)
         .ok_or_else(|| RunError::NoTrajectory(spec.stack.display().to_string()))?;
-    let contact = task_by_plugin(rt, "contact");
-    let avoid = task_by_plugin(rt, "obstacle");
-    let kinds: Vec<InputKind> = rt.input_kinds().collect();
-    let skin = kinds.iter().position(|k| *k == InputKind::Tactile);
-    let tof = kinds.iter().position(|k| *k == InputKind::Tof);
     let dt = rt.dt();
-    let n = rt.model().dof();
-
-    let mut records = Vec::new();
-    let mut prev_cmd = vec![0.0; n];
-    let (mut t_c, mut t_unsensed, mut e_sum, mut cycles, mut waypoints) =
-        (0.0, 0.0, 0.0, 0u64, 0usize);
-    let (mut max_dqdot, mut max_pen): (f64, f64) = (0.0, 0.0);
-    let mut waypoint_pending = false;
+    let (mut t_unsensed, mut t_contact) = (0.0, 0.0);
+    let mut max_pen: f64 = 0.0;
     let mut next_progress = 1.0;
     let mut outcome: Option<(f64, Ending, Option<String>)> = None;
     let requested = || supervision.stop.as_ref().is_some_and(StopHandle::requested);
@@ -231,60 +224,16 @@ pub fn run_supervised(
         }
         let info = ls.control_with(&mut observe)?;
         ls.actuate();
-        cycles += 1;
         let rt = &ls.runtime;
-        let cmd = rt.command();
-        let dq = cmd
-            .iter()
-            .zip(&prev_cmd)
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum::<f64>()
-            .sqrt();
-        max_dqdot = max_dqdot.max(dq);
-        prev_cmd.copy_from_slice(cmd);
-        let e = rt.task_report(traj).map_or(0.0, |r| r.residual);
-        e_sum += e;
-        let contacts = skin.map_or(&[][..], |s| rt.contacts(s));
-        if !contacts.is_empty() {
-            t_c += dt;
-        }
         let truth = ls.sim.ground_truth();
         max_pen = max_pen.max(truth.max_body_penetration);
         if truth.unsensed_links != 0 {
             t_unsensed += dt;
         }
-        if info.milestone {
-            waypoints += 1;
-            waypoint_pending = true;
+        if truth.in_contact {
+            t_contact += dt;
         }
-        if spec.record_every > 0 && cycles % spec.record_every as u64 == 0 {
-            let obstacles = tof.map_or(&[][..], |s| rt.obstacles(s));
-            let obstacle_distance = obstacles
-                .iter()
-                .map(|o| {
-                    (o.distance[0].powi(2) + o.distance[1].powi(2) + o.distance[2].powi(2)).sqrt()
-                })
-                .fold(f64::NAN, f64::min);
-            let active = |t: Option<usize>| {
-                t.and_then(|i| rt.task_report(i))
-                    .is_some_and(|r| r.ran && r.activation > 0.0)
-            };
-            records.push(Record {
-                t: info.time,
-                e,
-                contact_intensity: if contacts.is_empty() {
-                    0.0
-                } else {
-                    contacts.iter().map(|c| c.force).sum::<f64>() / contacts.len() as f64
-                },
-                contacts: contacts.len(),
-                obstacle_distance,
-                ring_distance: truth.min_ring_distance,
-                contact_active: active(contact),
-                avoid_active: active(avoid),
-                waypoint: std::mem::take(&mut waypoint_pending),
-            });
-        }
+        meter.observe(rt, info.time, truth.min_ring_distance);
         if info.time >= next_progress {
             progress(info.time);
             next_progress += 1.0;
@@ -316,30 +265,156 @@ pub fn run_supervised(
         }
     }
     let (t, ending, failure) = outcome.expect("loop ends with an outcome");
-    let rt = &ls.runtime;
-    let dropped = rt
-        .task_names()
-        .zip(rt.task_reports())
-        .filter(|(_, r)| r.dropped)
-        .map(|(n, _)| n.to_owned())
-        .collect();
-    Ok(RunResult {
-        spec: spec.clone(),
-        stack_name,
-        t,
-        t_c,
-        mean_e: e_sum / cycles.max(1) as f64,
-        success: ending == Ending::Done,
-        ending,
-        dropped,
-        waypoints,
-        max_dqdot,
-        max_penetration: max_pen,
-        t_unsensed,
-        failure,
-        cycles,
-        records,
-    })
+    Ok(meter.result(
+        spec,
+        &ls.runtime,
+        Outcome {
+            t,
+            ending,
+            failure,
+            max_penetration: max_pen,
+            t_unsensed,
+            t_contact,
+        },
+    ))
+}
+
+/// How a run ended and what only the plant knows (its ground truth).
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// Task completion time (the timeout when not completed), s.
+    pub t: f64,
+    /// How it ended.
+    pub ending: Ending,
+    /// Why it failed, if it did.
+    pub failure: Option<String>,
+    /// Ground truth: largest penetration of the arm into a box, m.
+    pub max_penetration: f64,
+    /// Ground truth: time with an unsensed part of the arm in contact, s.
+    pub t_unsensed: f64,
+    /// Ground truth: time with any part of the arm in contact, s.
+    pub t_contact: f64,
+}
+
+/// The controller's side of a run, cycle by cycle: Table I's meter, the
+/// largest command step and the Fig. 6 series. Used by the built-in
+/// experiment and by runs against an external plant
+/// (`core/cli/src/experiment_external.rs`).
+#[derive(Clone, Debug)]
+pub struct RunMeter {
+    paper: PaperMeter,
+    contact: Option<usize>,
+    avoid: Option<usize>,
+    skin: Option<usize>,
+    tof: Option<usize>,
+    prev_cmd: Vec<f64>,
+    max_dqdot: f64,
+    waypoint_pending: bool,
+    record_every: usize,
+    records: Vec<Record>,
+}
+
+impl RunMeter {
+    /// For `rt`'s stack, recording every `record_every` cycles (0: never)
+    /// into room for `capacity` records reserved now; `None` when the stack
+    /// has no trajectory task to time.
+    pub fn new(rt: &Runtime, record_every: usize, capacity: usize) -> Option<RunMeter> {
+        let paper = PaperMeter::new(rt);
+        if !paper.has_trajectory() {
+            return None;
+        }
+        let kinds: Vec<InputKind> = rt.input_kinds().collect();
+        Some(RunMeter {
+            paper,
+            contact: task_by_plugin(rt, "contact"),
+            avoid: task_by_plugin(rt, "obstacle"),
+            skin: kinds.iter().position(|k| *k == InputKind::Tactile),
+            tof: kinds.iter().position(|k| *k == InputKind::Tof),
+            prev_cmd: vec![0.0; rt.model().dof()],
+            max_dqdot: 0.0,
+            waypoint_pending: false,
+            record_every,
+            records: Vec::with_capacity(capacity),
+        })
+    }
+
+    /// One cycle computed at controller time `time`; `ring_distance` is
+    /// the plant's ground truth for Fig. 6 (NaN when unknown).
+    pub fn observe(&mut self, rt: &Runtime, time: f64, ring_distance: f64) {
+        let cmd = rt.command();
+        let dq = cmd
+            .iter()
+            .zip(&self.prev_cmd)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        self.max_dqdot = self.max_dqdot.max(dq);
+        self.prev_cmd.copy_from_slice(cmd);
+        let (e, milestone) = self.paper.observe(rt, time);
+        self.waypoint_pending |= milestone;
+        let cycles = self.paper.metrics().cycles;
+        if self.record_every == 0 || !cycles.is_multiple_of(self.record_every as u64) {
+            return;
+        }
+        let contacts = self.skin.map_or(&[][..], |s| rt.contacts(s));
+        let obstacles = self.tof.map_or(&[][..], |s| rt.obstacles(s));
+        let obstacle_distance = obstacles
+            .iter()
+            .map(|o| (o.distance[0].powi(2) + o.distance[1].powi(2) + o.distance[2].powi(2)).sqrt())
+            .fold(f64::NAN, f64::min);
+        let active = |t: Option<usize>| {
+            t.and_then(|i| rt.task_report(i))
+                .is_some_and(|r| r.ran && r.activation > 0.0)
+        };
+        self.records.push(Record {
+            t: time,
+            e,
+            contact_intensity: if contacts.is_empty() {
+                0.0
+            } else {
+                contacts.iter().map(|c| c.force).sum::<f64>() / contacts.len() as f64
+            },
+            contacts: contacts.len(),
+            obstacle_distance,
+            ring_distance,
+            contact_active: active(self.contact),
+            avoid_active: active(self.avoid),
+            waypoint: std::mem::take(&mut self.waypoint_pending),
+        });
+    }
+
+    /// Table I so far.
+    pub fn paper(&self) -> PaperMetrics {
+        self.paper.metrics()
+    }
+
+    /// The run's result, once it has ended as `outcome` says.
+    pub fn result(self, spec: &RunSpec, rt: &Runtime, outcome: Outcome) -> RunResult {
+        let m = self.paper.metrics();
+        RunResult {
+            spec: spec.clone(),
+            stack_name: stem(&spec.stack),
+            t: outcome.t,
+            t_c: m.t_c,
+            mean_e: m.mean_e,
+            success: outcome.ending == Ending::Done,
+            ending: outcome.ending,
+            dropped: rt
+                .task_names()
+                .zip(rt.task_reports())
+                .filter(|(_, r)| r.dropped)
+                .map(|(n, _)| n.to_owned())
+                .collect(),
+            waypoints: m.waypoints,
+            max_dqdot: self.max_dqdot,
+            max_penetration: outcome.max_penetration,
+            t_unsensed: outcome.t_unsensed,
+            t_contact: outcome.t_contact,
+            failure: outcome.failure,
+            cycles: m.cycles,
+            records: self.records,
+        }
+    }
 }
 
 /// File stem of a path, for naming stacks in tables.

@@ -229,6 +229,8 @@ pub struct ControlLoop {
     out: AlignedBuf,
     stats: LoopStats,
     q: Vec<f64>,
+    /// Whether `q` holds an accepted joint state yet.
+    have_q: bool,
     first: Option<(Instant, f64)>,
     time: f64,
 }
@@ -278,6 +280,7 @@ impl ControlLoop {
             stamper: Stamper::new(Stamper::fresh_id()),
             out: AlignedBuf::with_capacity(wire::joint_command_len(dof)),
             q: vec![0.0; dof],
+            have_q: false,
             first: None,
             time: 0.0,
             runtime,
@@ -400,18 +403,32 @@ impl ControlLoop {
         for (slot, p) in samples.iter_mut().zip(&self.ports) {
             *slot = p.sample();
         }
-        let q = match self.ports[self.state]
+        let decoded = match self.ports[self.state]
             .peek()
             .map(|b| wire::decode(b, MsgType::JointState))
         {
             Some(Ok((_, Message::JointState { q, .. }))) => q,
-            // A refused state: the runtime gets an empty q and stops safely.
+            // An undecodable state: the runtime gets an empty q and stops safely.
             _ => &[][..],
         };
+        // A state the runtime refuses (out of order, its stamp going back,
+        // in the future, too old) is discarded like any refused sample: its
+        // q reaches neither kinematics nor a task. The cycle runs on the
+        // last accepted state (none yet: an empty q, a safe stop) until the
+        // input goes stale.
+        let refused = samples[self.state]
+            .as_ref()
+            .is_some_and(|s| self.runtime.refuses_sample(self.state, s, time));
+        let q: &[f64] = if refused {
+            if self.have_q { &self.q } else { &[] }
+        } else {
+            if decoded.len() == self.q.len() {
+                self.q.copy_from_slice(decoded);
+                self.have_q = true;
+            }
+            decoded
+        };
         self.runtime.step(time, q, &samples[..n])?;
-        if q.len() == self.q.len() {
-            self.q.copy_from_slice(q);
-        }
 
         let flags = if self.runtime.status() == Status::Running {
             0

@@ -13,6 +13,7 @@ use super::LoopError;
 use crate::cycle::{Pacer, Tick};
 use crate::io::InputPort;
 use crate::wire;
+use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 /// Starts cycles and tells the controller's time.
@@ -72,13 +73,17 @@ impl Trigger for RealTime {
 }
 
 /// One cycle per new joint state; the controller's time is the state's
-/// stamp. A plant that publishes nothing new for `timeout` (wall time) ends
+/// stamp (the latest one: the clock never runs backwards). A plant that publishes nothing new for `timeout` (wall time) ends
 /// the loop with [`LoopError::PlantSilent`]; its inputs' freshness is judged
 /// in simulated time, as usual, while it does publish.
 pub struct OnState {
     timeout: Duration,
     pacer: Option<Pacer>,
     last: Option<u64>,
+    /// How long the plant usually takes to answer (a running mean).
+    typical: Duration,
+    /// The latest stamp seen, s: the controller's clock.
+    clock: Cell<f64>,
 }
 
 impl OnState {
@@ -88,6 +93,8 @@ impl OnState {
             timeout,
             pacer: None,
             last: None,
+            typical: Duration::ZERO,
+            clock: Cell::new(0.0),
         }
     }
 
@@ -115,6 +122,15 @@ impl Trigger for OnState {
             },
         };
         let since = Instant::now();
+        // A plant in another process takes about as long every step (its
+        // physics, its sensors): sleep most of that at once, then poll
+        // briefly and sleep in short slices, so that a lockstep pair on
+        // shared cores neither burns a core nor wakes up a hundred times a
+        // step.
+        let head = self.typical * 3 / 4;
+        if head > Duration::from_micros(30) {
+            std::thread::sleep(head);
+        }
         let mut spins = 0u32;
         loop {
             state.poll();
@@ -122,6 +138,12 @@ impl Trigger for OnState {
                 && self.last != Some(s.sequence)
             {
                 self.last = Some(s.sequence);
+                // One slow step (a sensor frame computed) must not make the
+                // next sleeps overshoot: each step moves the mean a little.
+                let waited = since
+                    .elapsed()
+                    .min(self.typical * 2 + Duration::from_micros(50));
+                self.typical = (self.typical * 7 + waited) / 8;
                 return Ok(tick);
             }
             if since.elapsed() > self.timeout {
@@ -130,19 +152,25 @@ impl Trigger for OnState {
                     timeout: self.timeout,
                 });
             }
-            // A plant in another process answers within microseconds to
-            // milliseconds: spin briefly, then yield the core to it.
             spins += 1;
-            if spins < 100 {
+            if spins < 20 {
                 std::hint::spin_loop();
             } else {
-                std::thread::sleep(Duration::from_micros(20));
+                std::thread::sleep(Duration::from_micros(10));
             }
         }
     }
 
     fn now(&self, state: &InputPort) -> f64 {
-        state.sample().map_or(0.0, |s| s.stamp)
+        // The clock never runs backwards: a state stamped before the last
+        // one is refused by the runtime, and must not take the other
+        // inputs' samples into the controller's future with it.
+        let t = self
+            .clock
+            .get()
+            .max(state.sample().map_or(0.0, |s| s.stamp));
+        self.clock.set(t);
+        t
     }
 
     fn overruns(&self) -> u64 {

@@ -37,7 +37,39 @@ pub(super) struct InputState {
     pub(super) perception: Perception,
 }
 
+impl InputState {
+    /// Why a new sample `s` is refused before its content is looked at:
+    /// out of order, or a stamp that is not finite, older than the last
+    /// accepted one, in the future of controller time `time`, or already
+    /// older than `max_age`.
+    fn order_or_stamp_fault(&self, s: &InputSample<'_>, time: f64) -> Option<SampleFault> {
+        if self.last_sequence.is_some_and(|last| s.sequence < last) {
+            Some(SampleFault::OutOfOrder)
+        } else if !s.stamp.is_finite()
+            || s.stamp < self.last_stamp
+            || s.stamp > time + 1e-9
+            || time - s.stamp > self.max_age
+        {
+            Some(SampleFault::BadStamp)
+        } else {
+            None
+        }
+    }
+}
+
 impl Runtime {
+    /// Whether input `input`'s sample `s` would be refused at controller
+    /// time `time` for its order or stamp (the check [`Runtime::step`]
+    /// applies; a sample it has already accepted is not refused). The
+    /// control loop asks before it takes the joint positions of a joint
+    /// state, so that a refused state's `q` never reaches kinematics or a
+    /// task. Allocation-free.
+    pub fn refuses_sample(&self, input: usize, s: &InputSample<'_>, time: f64) -> bool {
+        self.inputs.get(input).is_some_and(|i| {
+            i.last_sequence != Some(s.sequence) && i.order_or_stamp_fault(s, time).is_some()
+        })
+    }
+
     pub(super) fn update_inputs(
         &mut self,
         time: f64,
@@ -53,18 +85,7 @@ impl Runtime {
                 && input.last_sequence != Some(s.sequence)
                 && input.last_refused != Some(s.sequence)
             {
-                let refused = if input.last_sequence.is_some_and(|last| s.sequence < last) {
-                    Some(SampleFault::OutOfOrder)
-                } else if !s.stamp.is_finite()
-                    || s.stamp < input.last_stamp
-                    || s.stamp > time + 1e-9
-                    || time - s.stamp > input.max_age
-                {
-                    Some(SampleFault::BadStamp)
-                } else {
-                    None
-                };
-                let refused = refused.or_else(|| {
+                let refused = input.order_or_stamp_fault(s, time).or_else(|| {
                     process_sample(&mut input.perception, input.kind, s, &self.kin, &self.body)
                         .err()
                 });
