@@ -158,8 +158,10 @@ fn poll_until_frame(port: &mut InputPort, k: u64) -> Vec<(u64, u64)> {
     });
     assert!(
         ok,
-        "{}: frame {k} never arrived (seen {seen:?})",
-        port.topic()
+        "{}: frame {k} never arrived (seen {seen:?}; {:?}; last refusal: {:?})",
+        port.topic(),
+        port.stats(),
+        port.last_refusal()
     );
     seen
 }

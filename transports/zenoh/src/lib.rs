@@ -121,6 +121,20 @@ pub fn zenoh_config(cfg: &ZenohConfig) -> Result<zenoh::Config, ZenohError> {
         })?,
         None => zenoh::Config::default(),
     };
+    // Our publishers drop rather than block (`ZPublisher::open`), and zenoh
+    // drops a message that finds its priority's queue full for 1 ms. Its
+    // default queue is 2 batches: a burst of a few frames (a sensor
+    // catching up after a stall of its host, a busy 2-core machine) then
+    // loses its newest frame, which a subscriber of latest values must
+    // never miss. 16 batches (zenoh's maximum, allocated lazily) absorb
+    // such bursts; a configuration file that sets other sizes keeps them.
+    let small_queues: Vec<&'static str> = [
+        "transport/link/tx/queue/size/real_time",
+        "transport/link/tx/queue/size/data_high",
+    ]
+    .into_iter()
+    .filter(|key| z.get_json(key).is_ok_and(|v| v == "2"))
+    .collect();
     let mut set = |key: &'static str, value: String| {
         z.insert_json5(key, &value)
             .map_err(|e| ZenohError::ConfigKey {
@@ -142,6 +156,9 @@ pub fn zenoh_config(cfg: &ZenohConfig) -> Result<zenoh::Config, ZenohError> {
         "scouting/multicast/enabled",
         cfg.multicast_scouting.to_string(),
     )?;
+    for key in small_queues {
+        set(key, "16".to_owned())?;
+    }
     Ok(z)
 }
 
