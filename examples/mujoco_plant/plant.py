@@ -565,6 +565,20 @@ class Plant:
         msg.stamp(stamp)
         self.js_pub.send(msg.buf, msg.addr, msg.n)
 
+    def publish_skin(self, stamp):
+        """A skin frame from the last step's contacts."""
+        self.skin.frame(self.contacts, self.skin_rng)
+        msg = self.skin.msg
+        msg.stamp(stamp)
+        self.skin_pub.send(msg.buf, msg.addr, msg.n)
+
+    def publish_tof(self, stamp):
+        """A ToF frame from this step's kinematics (after mj_step1)."""
+        self.tof.frame(self.m, self.d, self.tof_rng)
+        msg = self.tof.msg
+        msg.stamp(stamp)
+        self.tof_pub.send(msg.buf, msg.addr, msg.n)
+
     def publish_faulty_state(self, fault, stamp):
         """--fault at its step: the state as a broken plant would publish it.
         Returns the stamp the controller's answer will carry."""
@@ -655,17 +669,11 @@ class Plant:
             stamp = k * DT_NS
             if (self.skin is not None and k % SKIN_RATE_STEPS == 0
                     and (no_skin_from is None or k < no_skin_from)):
-                self.skin.frame(self.contacts, self.skin_rng)
-                msg = self.skin.msg
-                msg.stamp(stamp)
-                self.skin_pub.send(msg.buf, msg.addr, msg.n)
+                self.publish_skin(stamp)
             mujoco.mj_step1(m, d)
             if k == next_tof:
                 if no_tof_from is None or k < no_tof_from:
-                    self.tof.frame(m, d, self.tof_rng)
-                    msg = self.tof.msg
-                    msg.stamp(stamp)
-                    self.tof_pub.send(msg.buf, msg.addr, msg.n)
+                    self.publish_tof(stamp)
                 next_tof = next(tof_steps)
             if trace and k % 10 == 0:
                 q_before = d.qpos.copy()
@@ -827,16 +835,10 @@ class Plant:
                 qc[:] = np.sign(qc) * np.maximum(mag - BRAKE_DECEL * DT, 0.0)
             stamp = time.time_ns()
             if self.skin is not None and k % SKIN_RATE_STEPS == 0:
-                self.skin.frame(self.contacts, self.skin_rng)
-                msg = self.skin.msg
-                msg.stamp(stamp)
-                self.skin_pub.send(msg.buf, msg.addr, msg.n)
+                self.publish_skin(stamp)
             mujoco.mj_step1(m, d)
             if k == next_tof:
-                self.tof.frame(m, d, self.tof_rng)
-                msg = self.tof.msg
-                msg.stamp(stamp)
-                self.tof_pub.send(msg.buf, msg.addr, msg.n)
+                self.publish_tof(stamp)
                 next_tof = next(tof_steps)
             q_before = d.qpos.copy() if trace and k % 10 == 0 else None
             self.publish_state(stamp)
@@ -884,12 +886,14 @@ class Plant:
                 json.dump(summary, f, indent=2)
         if self.cmd_log is not None:
             with open(a.command_log, "w") as f:
-                f.write("sequence,stamp_ns,flags," + ",".join(f"qdot{i}" for i in range(self.dof)) + "\n")
+                # The columns of `priostack sim-robot --command-log`.
+                f.write("publisher,sequence,stamp_ns,flags," + ",".join(f"qdot{i}" for i in range(self.dof)) + "\n")
                 for data in self.cmd_log:
+                    pub = struct.unpack_from("<I", data, 8)[0]
                     seq, stamp = SEQ_STAMP.unpack_from(data, 16)
                     flags = struct.unpack_from("<I", data, 36)[0]
                     q = struct.unpack_from(f"<{self.dof}d", data, 40)
-                    f.write(f"{seq},{stamp},{flags}," + ",".join(repr(x) for x in q) + "\n")
+                    f.write(f"{pub},{seq},{stamp},{flags}," + ",".join(repr(x) for x in q) + "\n")
         if self.trace_rows is not None:
             with open(a.trace, "w") as f:
                 f.write("t," + ",".join(f"q{i}" for i in range(self.dof))

@@ -456,6 +456,11 @@ def run_lockstep(tmp, seed, seconds=2.0, tag="a"):
     return rc, json.load(open(summ)), open(log).read(), json.load(open(fc_out)), open(trace).read(), wall
 
 
+def without_publisher(log):
+    """A command log without its publisher column."""
+    return [line.split(",", 1)[1] for line in log.strip().split("\n")]
+
+
 def t_lockstep():
     print("lockstep over iceoryx2 against a fake controller")
     with tempfile.TemporaryDirectory() as tmp:
@@ -472,14 +477,18 @@ def t_lockstep():
         exp = [math.ceil(n * 1000 / 15) * 1_000_000 for n in range(30)]
         check(tf == exp, f"ToF stamps at ceil(n*1000/15) ms: {[x // 1_000_000 for x in tf[:5]]}...")
         rows = log.strip().split("\n")
-        check(len(rows) == 2001 and rows[1].startswith("1,0,0,"), f"command log {len(rows) - 1} rows")
+        check(len(rows) == 2001 and rows[1].split(",", 1)[1].startswith("1,0,0,"),
+              f"command log {len(rows) - 1} rows")
         check(len(trace.strip().split("\n")) == 201, "trace: 200 rows (every 10 ms)")
         print(f"    plant {s['plant_us_per_step']:.1f} us/step of own work, {wall:.2f} s wall for 2 s sim "
               f"({wall / 2000 * 1e6:.0f} us per lockstep round trip incl. the Python controller)")
         rc2, s2, log2, _, _, _ = run_lockstep(tmp, 1, 2.0, "b")
-        check(rc2 == 0 and log2 == log, "same seed: bit-identical command log")
+        # Bit-identical but for the first column: each controller run has a
+        # publisher id of its own.
+        check(rc2 == 0 and without_publisher(log2) == without_publisher(log),
+              "same seed: bit-identical command log")
         rc3, s3, log3, _, _, _ = run_lockstep(tmp, 2, 2.0, "c")
-        check(rc3 == 0 and log3 != log, "another seed: another command log (noise reaches the controller)")
+        check(rc3 == 0 and without_publisher(log3) != without_publisher(log), "another seed: another command log (noise reaches the controller)")
         # no controller at all -> exit 2
         stack = os.path.join(tmp, "stack_none.toml")
         write_stack(stack, f"mjselftest{os.getpid()}none")

@@ -19,6 +19,7 @@ struct SimTimeRun {
     plant: Output,
     truth: Value,
     commands: String,
+    log: PathBuf,
 }
 
 fn sim_time_run(name: &str, transport: &str, plant_extra: &[&str]) -> SimTimeRun {
@@ -62,6 +63,7 @@ fn sim_time_run(name: &str, transport: &str, plant_extra: &[&str]) -> SimTimeRun
         summary: read(&summary),
         truth: read(&truth),
         commands: std::fs::read_to_string(&log).unwrap_or_default(),
+        log,
         run,
         plant,
     }
@@ -80,20 +82,10 @@ impl SimTimeRun {
         )
     }
 
-    /// The plant's command log as (sequence, flags, q̇) rows.
+    /// The plant's command log as (sequence, flags, q̇) rows (the columns
+    /// of sim-robot's).
     fn command_rows(&self) -> Vec<(u64, u32, Vec<f64>)> {
-        self.commands
-            .lines()
-            .skip(1)
-            .map(|l| {
-                let f: Vec<&str> = l.split(',').collect();
-                (
-                    f[0].parse().unwrap(),
-                    f[2].parse().unwrap(),
-                    f[3..].iter().map(|v| v.parse().unwrap()).collect(),
-                )
-            })
-            .collect()
+        command_log(&self.log)
     }
 }
 
@@ -140,7 +132,19 @@ fn mujoco_plant_in_sim_time_completes_the_reach_and_repeats_it_bit_for_bit() {
 
     let b = sim_time_run("b", "iceoryx2", &[]);
     assert!(b.run.status.success(), "{}", b.describe());
-    assert_eq!(a.commands, b.commands, "same seed, same commands");
+    // Bit for bit but for the first column: each run of the controller
+    // publishes under an id of its own.
+    let without_publisher = |log: &str| -> Vec<String> {
+        log.lines()
+            .map(|l| l.split_once(',').map_or("", |(_, rest)| rest).to_owned())
+            .collect()
+    };
+    assert!(n > 5000, "{n} commands: {d}");
+    assert_eq!(
+        without_publisher(&a.commands),
+        without_publisher(&b.commands),
+        "same seed, same commands (stamps, sequences, flags, q̇)"
+    );
     assert_eq!(a.summary["paper"], b.summary["paper"]);
     assert_eq!(a.truth["t_contact_s"], b.truth["t_contact_s"]);
 
