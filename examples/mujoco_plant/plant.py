@@ -200,7 +200,10 @@ class Skin:
         self.baseline = float(sk["baseline"])
         self.min_raw, self.max_raw = float(sk["min_raw"]), float(sk["max_raw"])
         self.pitch = float(sk["pitch"])
-        self.cpn = float(sk.get("counts_per_newton", 250.0))
+        if "counts_per_newton" not in sk:
+            raise SystemExit(f"{calib_path}: [skin] has no counts_per_newton: the plant turns contact "
+                             f"forces into counts with it (docs/PAYLOADS.md, \"Tactile frames\")")
+        self.cpn = float(sk["counts_per_newton"])
         self.sigma = self.pitch
         taxels = []
         for p in c["patch"]:
