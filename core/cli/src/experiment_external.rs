@@ -182,6 +182,15 @@ pub fn run(spec: &RunSpec, plant: &ExternalPlant, index: usize, lane: usize) -> 
     let (t, ending, failure) = match &ended {
         Ok(s) => match s.end {
             LoopEnd::Done => (meter.paper().t.unwrap_or(s.time_s), Ending::Done, None),
+            LoopEnd::PlantSilent => (
+                s.time_s,
+                Ending::Timeout,
+                Some(format!(
+                    "the plant published no new joint state for {} s (log: {})",
+                    plant.plant_timeout,
+                    log.display()
+                )),
+            ),
             LoopEnd::TimeLimit | LoopEnd::CycleLimit => (
                 spec.timeout,
                 Ending::Timeout,

@@ -245,6 +245,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     let paper = paper.lock().ok().and_then(|m| *m);
     report(args, lp.runtime(), &summary, monitor.as_ref(), ports, paper)?;
+    if summary.end == LoopEnd::PlantSilent {
+        let topic = lp.ports()[lp.state_input()].topic().to_owned();
+        anyhow::bail!(
+            "the plant published no new joint state on `{topic}` for {} s (wall clock); \
+             the report above is what ran until then",
+            args.plant_timeout
+        );
+    }
     crate::exit::of_runtime(lp.runtime(), summary.end == LoopEnd::Requested)
 }
 

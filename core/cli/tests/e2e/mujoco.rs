@@ -248,7 +248,8 @@ fn a_misbehaving_plant_meets_the_refusals_and_freshness_policies_in_sim_time() {
     );
 
     // The whole plant stops: after --plant-timeout of wall time the run
-    // ends with an error naming the joint-state topic.
+    // ends with an error naming the joint-state topic, and reports what ran
+    // until then (its clock stopped with the plant's, at 1.999 s).
     let r = sim_time_run(
         "silent",
         "iceoryx2",
@@ -258,6 +259,8 @@ fn a_misbehaving_plant_meets_the_refusals_and_freshness_policies_in_sim_time() {
     assert_eq!(r.run.status.code(), Some(1), "{d}");
     let err = String::from_utf8_lossy(&r.run.stderr);
     assert!(err.contains("joint_state"), "{d}");
+    assert_eq!(r.summary["end"], "plant_silent", "{d}");
+    assert_eq!(r.summary["time_s"].as_f64(), Some(1.999), "{d}");
 }
 
 /// The plant's own checks (`examples/mujoco_plant/selftest.py`): its model

@@ -99,6 +99,10 @@ pub enum LoopEnd {
     TimeLimit,
     /// [`LoopConfig::max_cycles`] cycles ran.
     CycleLimit,
+    /// A sim-time plant stopped publishing joint states (the trigger's
+    /// [`LoopError::PlantSilent`]): the loop ends with its summary, so that
+    /// what was measured until then is reported.
+    PlantSilent,
 }
 
 impl LoopEnd {
@@ -110,6 +114,7 @@ impl LoopEnd {
             LoopEnd::Requested => "requested",
             LoopEnd::TimeLimit => "time_limit",
             LoopEnd::CycleLimit => "cycle_limit",
+            LoopEnd::PlantSilent => "plant_silent",
         }
     }
 }
@@ -322,6 +327,11 @@ impl ControlLoop {
         &mut self.runtime
     }
 
+    /// The index of the joint-state input among [`ControlLoop::ports`].
+    pub fn state_input(&self) -> usize {
+        self.state
+    }
+
     /// The input ports, in the runtime's input order.
     pub fn ports(&self) -> &[InputPort] {
         &self.ports
@@ -371,7 +381,11 @@ impl ControlLoop {
     /// Run until an end condition; then every hook's `finish`.
     pub fn run(&mut self) -> Result<LoopSummary, LoopError> {
         let end = loop {
-            let tick = self.wait()?;
+            let tick = match self.wait() {
+                Ok(tick) => tick,
+                Err(LoopError::PlantSilent { .. }) => break LoopEnd::PlantSilent,
+                Err(e) => return Err(e),
+            };
             if let Some(end) = self.cycle(tick)? {
                 break end;
             }

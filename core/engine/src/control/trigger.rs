@@ -74,7 +74,8 @@ impl Trigger for RealTime {
 
 /// One cycle per new joint state; the controller's time is the state's
 /// stamp (the latest one: the clock never runs backwards). A plant that publishes nothing new for `timeout` (wall time) ends
-/// the loop with [`LoopError::PlantSilent`]; its inputs' freshness is judged
+/// the loop ([`LoopError::PlantSilent`], which `ControlLoop::run` turns into
+/// `LoopEnd::PlantSilent`); its inputs' freshness is judged
 /// in simulated time, as usual, while it does publish.
 pub struct OnState {
     timeout: Duration,
