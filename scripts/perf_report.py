@@ -415,6 +415,22 @@ def main():
         targets.append(("≥ 100× the Python peer, whole cycle", f"median {rm:.0f}×, mean {rmean:.0f}×", rm >= 100 and peers["identical"]))
         targets.append(("identical q̇ and labels", "yes" if peers["identical"] else "no", peers["identical"]))
 
+    # Sections measured by their own scripts (remote changes, the MuJoCo
+    # plant, the Foxglove view: each names its script in its heading) are
+    # not this generator's: they are carried over as they are.
+    written = {section_key(line[3:]) for line in o if line.startswith("## ")}
+    for heading, body in old_sections.items():
+        if heading == "Targets" or section_key(heading) in written:
+            continue
+        w(f"## {heading}\n")
+        body = list(body)
+        while body and not body[0].strip():
+            body.pop(0)
+        while body and not body[-1].strip():
+            body.pop()
+        o.extend(body)
+        w("")
+
     w("## Targets\n")
     if kept:
         w(f"Rows marked ({a.keep_date}) come from the kept sections ({', '.join(kept)}).\n")

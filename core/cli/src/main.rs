@@ -11,6 +11,7 @@ mod ctl_server;
 mod exit;
 mod experiment;
 mod experiment_external;
+mod foxglove_view;
 mod monitor_server;
 mod monitor_view;
 mod new_plugin;

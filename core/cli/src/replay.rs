@@ -99,6 +99,19 @@ impl SimRecording {
         Ok(())
     }
 
+    /// Write more into the file (the Foxglove view's channels) once it
+    /// exists; the first error stops recording.
+    pub fn with_recorder(&mut self, f: impl FnOnce(&mut Recorder) -> Result<(), RecordError>) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Some((rec, ..)) = self.state.as_mut()
+            && let Err(e) = f(rec)
+        {
+            self.error = Some(e);
+        }
+    }
+
     /// Close the file; the number of cycles recorded.
     pub fn finish(self) -> Result<u64> {
         if let Some(e) = self.error {

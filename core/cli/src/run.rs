@@ -70,6 +70,8 @@ pub struct RunArgs {
     pub rt_priority: Option<i32>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+    #[command(flatten)]
+    pub foxglove: crate::foxglove_view::FoxgloveArgs,
 }
 
 /// Run `priostack run`.
@@ -116,6 +118,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         }
         None => None,
     };
+    // The Foxglove view (live, and its channels in the recording).
+    let view = crate::foxglove_view::for_loop(&args.foxglove, &mut lp, recording.as_ref())?;
     // Monitoring states go to the recording too (from the monitor thread).
     let tap = recording.as_ref().and_then(|r| r.monitor_tap());
     let (monitor, server) = start_monitoring(&mut lp, &mut io, tap)?;
@@ -187,6 +191,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         std::thread::sleep(Duration::from_millis(100));
     }
     drop(server);
+    // The view's last messages, then its server and its tap into the
+    // recording close.
+    drop(view.and_then(priostack_foxglove::ViewThread::finish));
     if let Some(r) = recording {
         let rep = r.finish()?;
         println!(
@@ -202,6 +209,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
                 String::new()
             }
         );
+        if rep.foreign_dropped > 0 {
+            println!(
+                "recording: {} Foxglove view messages dropped (the writer was behind; replay is unaffected)",
+                rep.foreign_dropped
+            );
+        }
     }
     let mut ports = serde_json::Map::new();
     for (p, name) in lp.ports().iter().zip(lp.runtime().input_names()) {

@@ -111,6 +111,8 @@ pub struct SimArgs {
     /// for `priostack replay` or Foxglove.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    #[command(flatten)]
+    pub foxglove: crate::foxglove_view::FoxgloveArgs,
 }
 
 /// The d̄ of the stack's first ToF input, for the figure's threshold line.
@@ -142,14 +144,32 @@ pub fn run(args: &SimArgs) -> Result<()> {
         stop: Some(stop.clone()),
         on_stall: Some(Box::new(crate::exit::on_stall)),
     };
+    let scene = priostack_sim::Scene::load(&spec.scene)?;
+    let mut view =
+        crate::foxglove_view::SimView::new(&args.foxglove, args.record.is_some(), &scene)?;
     let result = match &args.record {
-        None => experiment::run_supervised(&spec, |_| {}, |_, _, _, _| {}, supervision())?,
+        None => experiment::run_supervised(
+            &spec,
+            |_| {},
+            |rt, time, q, _| {
+                if let Some(v) = view.as_mut() {
+                    v.observe(rt, time, q);
+                }
+            },
+            supervision(),
+        )?,
         Some(path) => {
             let mut rec = crate::replay::SimRecording::new(path);
             let result = experiment::run_supervised(
                 &spec,
                 |_| {},
-                |rt, time, q, samples| rec.observe(rt, time, q, samples),
+                |rt, time, q, samples| {
+                    rec.observe(rt, time, q, samples);
+                    if let Some(v) = view.as_mut() {
+                        v.observe(rt, time, q);
+                        rec.with_recorder(|r| v.drain_into(r));
+                    }
+                },
                 supervision(),
             )?;
             let cycles = rec.finish()?;
@@ -157,6 +177,9 @@ pub fn run(args: &SimArgs) -> Result<()> {
             result
         }
     };
+    if let Some(v) = view {
+        v.finish()?;
+    }
     println!("stack:      {}", result.stack_name);
     println!("start:      {}  seed: {}", t.world.start, t.world.seed);
     println!("t:          {:.2} s", result.t);

@@ -51,6 +51,8 @@ pub struct SimRobotArgs {
     pub command_log: Option<PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+    #[command(flatten)]
+    pub foxglove: crate::foxglove_view::FoxgloveArgs,
 }
 
 /// One received command, for `--command-log`.
@@ -101,6 +103,7 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
     let dt = 1.0 / stack.robot.rate_hz;
     let scene = Scene::load(&args.world.scene_path())?;
     let config = args.world.sim_config(dt);
+    let mut view = crate::foxglove_view::PlantView::start(&args.foxglove, &stack, &model, &scene)?;
     let mut sim = simulator_for(&stack, model, scene, args.world.start as usize - 1, config)?;
 
     let mut io = wiring::Endpoints::new("sim-robot", &args.zenoh, stack.zenoh.config.as_deref())?;
@@ -241,6 +244,13 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
             )?;
             p.publish(&buf.spare()[..n])?;
         }
+        if let Some(v) = view.as_mut() {
+            v.step(
+                sim.time(),
+                sim.q(),
+                sim.tof().map(|t| (t.distance_mm, t.status)),
+            );
+        }
         longest = longest.max(step_started.elapsed());
         if stopping && at_rest {
             break;
@@ -262,6 +272,9 @@ pub fn run(args: &SimRobotArgs) -> Result<()> {
         pacer.overruns(),
         longest.as_secs_f64() * 1e3
     );
+    if let Some(v) = view {
+        v.finish();
+    }
     if let Some(path) = &args.command_log {
         write_log(path, &log, dof).with_context(|| format!("writing {}", path.display()))?;
     }

@@ -355,3 +355,45 @@ fn a_scene_with_other_waypoints_than_the_stack_visits_is_refused_naming_both() {
         assert!(o.status.success(), "{scene}: {out}{err}");
     }
 }
+
+#[test]
+fn a_bad_foxglove_address_or_rate_or_a_taken_port_is_refused_naming_it() {
+    for (args, expect) in [
+        (
+            &["--foxglove", "localhost:http"][..],
+            "--foxglove \"localhost:http\": the port is not a number",
+        ),
+        (&["--foxglove", "::1"][..], "put an IPv6 host in brackets"),
+        (
+            &["--foxglove-rate", "0"][..],
+            "--foxglove-rate 0: must be a positive number",
+        ),
+    ] {
+        let mut a = vec!["sim", "configs/stacks/proxy_tact.toml", "--timeout", "1"];
+        a.extend_from_slice(args);
+        let o = priostack(&a);
+        let (_, err) = text(&o);
+        assert!(
+            !o.status.success() && err.contains(expect),
+            "{args:?}: {err}"
+        );
+    }
+    // A port another program holds: the server's error names the address.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let o = priostack(&[
+        "run",
+        "--in-process",
+        "configs/stacks/proxy_tact.toml",
+        "--seconds",
+        "1",
+        "--foxglove",
+        &addr,
+    ]);
+    let (_, err) = text(&o);
+    assert!(
+        !o.status.success()
+            && err.contains(&format!("the Foxglove server on {addr} did not start")),
+        "{err}"
+    );
+}

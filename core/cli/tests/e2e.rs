@@ -747,3 +747,6 @@ mod ctl;
 
 #[path = "e2e/mujoco.rs"]
 mod mujoco;
+
+#[path = "e2e/foxglove.rs"]
+mod foxglove;

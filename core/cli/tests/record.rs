@@ -48,12 +48,19 @@ fn messages(file: &Path) -> BTreeMap<String, Vec<Value>> {
     let mut by_topic: BTreeMap<String, Vec<Value>> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        assert_eq!(m.channel.message_encoding, "json", "{}", m.channel.topic);
         let schema = m
             .channel
             .schema
             .as_ref()
             .expect("every channel has a schema");
+        // The Foxglove view's channels in Foxglove's protobuf schemas
+        // (checked by examples/foxglove/check_recording.py).
+        if m.channel.message_encoding == "protobuf" {
+            assert_eq!(schema.encoding, "protobuf", "{}", m.channel.topic);
+            assert!(schema.name.starts_with("foxglove.") && !schema.data.is_empty());
+            continue;
+        }
+        assert_eq!(m.channel.message_encoding, "json", "{}", m.channel.topic);
         assert_eq!(schema.encoding, "jsonschema", "{}", m.channel.topic);
         let s: Value = serde_json::from_slice(&schema.data).expect("schema is JSON");
         assert_eq!(s["type"], "object", "{}", schema.name);

@@ -99,7 +99,7 @@ pub use calibration::{
 };
 pub use dbscan::Dbscan;
 pub use skin::{ContactExtractor, SkinParams};
-pub use tof::{ObstacleExtractor, TofParams, zone_direction, zone_point};
+pub use tof::{ObstacleExtractor, TofParams, ZoneFate, zone_direction, zone_point};
 
 /// VL53L5CX target status: range valid.
 pub const TOF_STATUS_VALID: u8 = 5;

@@ -95,6 +95,24 @@ struct Sensor {
     zones: std::ops::Range<usize>,
 }
 
+/// What became of one zone of the last frame ([`ObstacleExtractor::zone_fates`]),
+/// for viewers: the order of the filters in the module docs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(u8)]
+pub enum ZoneFate {
+    /// Kept, and part of an obstacle cluster.
+    Obstacle = 0,
+    /// Kept, but DBSCAN noise: no obstacle.
+    Noise = 1,
+    /// Beyond `d̄` or the sensor's range.
+    Beyond = 2,
+    /// On the robot's own body (the self filter).
+    OnRobot = 3,
+    /// Invalid status, or a non-finite point.
+    #[default]
+    Invalid = 4,
+}
+
 /// Turns ToF frames into obstacles; all buffers sized at construction.
 #[derive(Clone, Debug)]
 pub struct ObstacleExtractor {
@@ -106,6 +124,11 @@ pub struct ObstacleExtractor {
     sensor_position: Vec<Point3<f64>>,
     points: Vec<Point3<f64>>,
     labels: Vec<i32>,
+    // Per zone of the last frame: its point (base frame, at the reported
+    // distance whatever the status) and its fate; per kept point, its zone.
+    zone_points: Vec<Point3<f64>>,
+    zone_fates: Vec<ZoneFate>,
+    point_zone: Vec<usize>,
     dbscan: Dbscan,
     sum: Vec<Vector3<f64>>,
     count: Vec<u32>,
@@ -143,6 +166,9 @@ impl ObstacleExtractor {
             unit,
             points: Vec::with_capacity(total),
             labels: vec![0; total],
+            zone_points: vec![Point3::origin(); total],
+            zone_fates: vec![ZoneFate::Invalid; total],
+            point_zone: Vec::with_capacity(total),
             dbscan: Dbscan::new(total),
             sum: vec![Vector3::zeros(); total],
             count: vec![0; total],
@@ -179,6 +205,22 @@ impl ObstacleExtractor {
     /// DBSCAN label of each of [`points`](Self::points) (−1 = noise).
     pub fn labels(&self) -> &[i32] {
         &self.labels[..self.points.len()]
+    }
+
+    /// Every zone's point in the last frame (base frame, at its reported
+    /// distance, whatever its status), in frame order.
+    pub fn zone_points(&self) -> &[Point3<f64>] {
+        &self.zone_points
+    }
+
+    /// What became of every zone of the last frame, in frame order.
+    pub fn zone_fates(&self) -> &[ZoneFate] {
+        &self.zone_fates
+    }
+
+    /// Each sensor's link and mount pose (link ← sensor), in calibration order.
+    pub fn sensor_mounts(&self) -> impl Iterator<Item = (usize, Isometry3<f64>)> + '_ {
+        self.sensors.iter().map(|s| (s.link, s.pose))
     }
 
     /// Extracts the obstacles of `frame` into `out` (cleared first; never
@@ -228,6 +270,7 @@ impl ObstacleExtractor {
         }
         out.clear();
         self.points.clear();
+        self.point_zone.clear();
         self.sensor_position.clear();
 
         let d_bar2 = self.params.max_distance * self.params.max_distance;
@@ -236,21 +279,21 @@ impl ObstacleExtractor {
             self.sensor_position
                 .push(Point3::from(pose.translation.vector));
             for z in s.zones.clone() {
-                if !tof_status_is_valid(frame.status[z]) {
-                    continue;
-                }
                 let d = f64::from(frame.distance_mm[z]) * 1e-3;
-                if d > s.max_range {
-                    continue;
-                }
-                let p = self.unit[z] * d;
-                if p.norm_squared() > d_bar2 {
-                    continue;
-                }
-                let p = pose * Point3::from(p);
-                if p.coords.iter().all(|x| x.is_finite()) {
+                let local = self.unit[z] * d;
+                let p = pose * Point3::from(local);
+                self.zone_points[z] = p;
+                self.zone_fates[z] = if !tof_status_is_valid(frame.status[z])
+                    || !p.coords.iter().all(|x| x.is_finite())
+                {
+                    ZoneFate::Invalid
+                } else if d > s.max_range || local.norm_squared() > d_bar2 {
+                    ZoneFate::Beyond
+                } else {
                     self.points.push(p);
-                }
+                    self.point_zone.push(z);
+                    ZoneFate::Noise
+                };
             }
         }
 
@@ -258,12 +301,17 @@ impl ObstacleExtractor {
         let mut w = 0;
         for k in 0..self.points.len() {
             let p = self.points[k];
-            if !body.within(link_frames, &p, margin) {
+            let z = self.point_zone[k];
+            if body.within(link_frames, &p, margin) {
+                self.zone_fates[z] = ZoneFate::OnRobot;
+            } else {
                 self.points[w] = p;
+                self.point_zone[w] = z;
                 w += 1;
             }
         }
         self.points.truncate(w);
+        self.point_zone.truncate(w);
 
         let labels = &mut self.labels[..w];
         let clusters = self.dbscan.run(
@@ -274,8 +322,9 @@ impl ObstacleExtractor {
         );
         self.sum[..clusters].fill(Vector3::zeros());
         self.count[..clusters].fill(0);
-        for (p, &l) in self.points.iter().zip(labels.iter()) {
+        for ((p, &l), &z) in self.points.iter().zip(labels.iter()).zip(&self.point_zone) {
             if l >= 0 {
+                self.zone_fates[z] = ZoneFate::Obstacle;
                 self.sum[l as usize] += p.coords;
                 self.count[l as usize] += 1;
             }

@@ -565,3 +565,83 @@ fn the_documented_worked_example_is_what_the_code_computes() {
         "{p:?}"
     );
 }
+
+#[test]
+fn every_zone_gets_the_fate_of_the_filter_that_stopped_it() {
+    let c = calib();
+    // d̄ 0.6, clusters of 3, margin 0.
+    let mut ex = ObstacleExtractor::new(&c, params(0.6, 3, 0.0));
+    let mut out = ex.new_output();
+    let (mut d, mut s) = empty();
+    // A 2×2 patch at 0.5 m (a cluster), on the capsule below.
+    let patch = [3 * 8 + 3, 3 * 8 + 4, 4 * 8 + 3, 4 * 8 + 4];
+    // Four zones at 0.3 m in one row: a second cluster.
+    let cluster = [8, 9, 10, 11];
+    // One zone alone at 0.2 m in the far corner: noise.
+    let noise = 63;
+    // Valid but beyond d̄.
+    let beyond = 40;
+    // A reading with a status that is not valid.
+    let invalid = 50;
+    for z in patch {
+        d[z] = 500;
+        s[z] = TOF_STATUS_VALID;
+    }
+    for z in cluster {
+        d[z] = 300;
+        s[z] = TOF_STATUS_VALID_LARGE_PULSE;
+    }
+    d[noise] = 200;
+    s[noise] = TOF_STATUS_VALID;
+    d[beyond] = 900;
+    s[beyond] = TOF_STATUS_VALID;
+    d[invalid] = 250;
+    let caps = [Capsule {
+        link: 3,
+        a: Vector3::new(0.0, 0.0, 0.55),
+        b: Vector3::new(0.0, 0.0, 0.65),
+        radius: 0.05,
+    }];
+    let frame = TofFrameRef {
+        distance_mm: &d,
+        status: &s,
+    };
+    let body = Body::from_capsules(caps.to_vec());
+    assert_eq!(ex.process(frame, &frames(), &body, &mut out), Ok(1));
+    let fates = ex.zone_fates();
+    assert_eq!(fates.len(), 80);
+    for z in patch {
+        assert_eq!(fates[z], ZoneFate::OnRobot, "zone {z}");
+    }
+    for z in cluster {
+        assert_eq!(fates[z], ZoneFate::Obstacle, "zone {z}");
+    }
+    assert_eq!(fates[noise], ZoneFate::Noise);
+    assert_eq!(fates[beyond], ZoneFate::Beyond);
+    assert_eq!(fates[invalid], ZoneFate::Invalid);
+    // Every other zone reads "no target": invalid.
+    let named = [&patch[..], &cluster[..], &[noise, beyond, invalid][..]].concat();
+    for z in (0..80).filter(|z| !named.contains(z)) {
+        assert_eq!(fates[z], ZoneFate::Invalid, "zone {z}");
+    }
+    // The kept points are exactly the zones of fate Obstacle or Noise, at
+    // the zone points.
+    let kept: Vec<_> = (0..80)
+        .filter(|&z| matches!(fates[z], ZoneFate::Obstacle | ZoneFate::Noise))
+        .map(|z| ex.zone_points()[z])
+        .collect();
+    assert_eq!(ex.points(), &kept[..]);
+    // A zone point is where the sensor's pose puts the reported distance,
+    // whatever its fate: sensor 0 maps (a, b, d) to base (−b, a, 1.1 + d).
+    let p = ex.zone_points()[invalid];
+    let (i, j) = (invalid / 8, invalid % 8);
+    let local = zone_point(8, 45.0, i, j, 0.25);
+    assert!(
+        close(p.into(), [-local.y, local.x, 1.1 + local.z], 1e-12),
+        "{p}"
+    );
+    // The mounts are the calibration's.
+    let mounts: Vec<_> = ex.sensor_mounts().collect();
+    assert_eq!(mounts.len(), c.sensors().len());
+    assert_eq!(mounts[0].0, c.sensors()[0].link);
+}

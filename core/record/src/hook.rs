@@ -4,7 +4,7 @@
 //! the cycle and counts it (the replay will then report the gap); the control
 //! thread never waits for the disk.
 
-use crate::{CycleRecord, RecordError, Recorder};
+use crate::{CycleRecord, ForeignChannel, RecordError, Recorder};
 use priostack_engine::control::{CycleView, Hook, LoopSummary};
 use priostack_engine::cycle::{Fault, Runtime, Status};
 use serde_json::Value;
@@ -21,6 +21,8 @@ enum ToWriter {
     Cycle(Box<CycleRecord>),
     Monitor(f64, Value),
     Change(f64, Value),
+    ForeignChannel(ForeignChannel),
+    Foreign(String, u64, Vec<u8>),
 }
 
 /// Sees every monitoring state a server publishes (see [`Recording::monitor_tap`]).
@@ -44,6 +46,7 @@ pub struct Recording {
     tx: Option<SyncSender<ToWriter>>,
     thread: JoinHandle<Result<u64, RecordError>>,
     dropped: Arc<AtomicU64>,
+    foreign_dropped: Arc<AtomicU64>,
 }
 
 /// What a finished recording holds.
@@ -53,6 +56,9 @@ pub struct RecordingReport {
     pub cycles: u64,
     /// Cycles dropped because the writer was behind.
     pub dropped: u64,
+    /// Messages of other writers' channels ([`ForeignTap`]) dropped
+    /// because the writer was behind.
+    pub foreign_dropped: u64,
 }
 
 /// Create `path` for `runtime`'s stack and start its writer thread.
@@ -67,6 +73,10 @@ pub fn start(path: &Path, runtime: &Runtime) -> Result<(RecordingHook, Recording
                     ToWriter::Cycle(c) => recorder.write(&c)?,
                     ToWriter::Monitor(t, v) => recorder.record_monitor(t, &v)?,
                     ToWriter::Change(t, v) => recorder.record_change(t, &v)?,
+                    ToWriter::ForeignChannel(c) => recorder.add_foreign_channel(&c)?,
+                    ToWriter::Foreign(topic, t, data) => {
+                        recorder.record_foreign(&topic, t, &data)?
+                    }
                 }
             }
             let n = recorder.cycles();
@@ -92,6 +102,7 @@ pub fn start(path: &Path, runtime: &Runtime) -> Result<(RecordingHook, Recording
             tx: Some(tx),
             thread,
             dropped,
+            foreign_dropped: Arc::new(AtomicU64::new(0)),
         },
     ))
 }
@@ -165,6 +176,15 @@ impl Recording {
         }))
     }
 
+    /// A tap for another writer's channels (the Foxglove view): see
+    /// [`ForeignTap`].
+    pub fn foreign_tap(&self) -> Option<ForeignTap> {
+        Some(ForeignTap {
+            tx: self.tx.clone()?,
+            dropped: self.foreign_dropped.clone(),
+        })
+    }
+
     /// Close the file once the loop has ended and every tap is gone.
     pub fn finish(mut self) -> Result<RecordingReport, RecordError> {
         self.tx = None;
@@ -175,6 +195,39 @@ impl Recording {
         Ok(RecordingReport {
             cycles,
             dropped: self.dropped.load(Ordering::Relaxed),
+            foreign_dropped: self.foreign_dropped.load(Ordering::Relaxed),
         })
+    }
+}
+
+/// Writes another writer's channels into a recording, from any thread
+/// ([`Recorder::add_foreign_channel`]). Messages are dropped, not waited
+/// for, when the writer is behind; the view's messages are for looking at,
+/// the replay does not read them.
+#[derive(Clone)]
+pub struct ForeignTap {
+    tx: SyncSender<ToWriter>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl ForeignTap {
+    /// Declare a channel (before its first message).
+    pub fn channel(&self, channel: ForeignChannel) {
+        // A declaration must not be lost to a full queue: wait for room
+        // (once per channel, off the control thread).
+        let _ = self.tx.send(ToWriter::ForeignChannel(channel));
+    }
+
+    /// One message (log time in ns); false when it was dropped (and
+    /// counted in [`RecordingReport::foreign_dropped`]).
+    pub fn message(&self, topic: &str, log_time: u64, data: &[u8]) -> bool {
+        let sent = self
+            .tx
+            .try_send(ToWriter::Foreign(topic.to_owned(), log_time, data.to_vec()))
+            .is_ok();
+        if !sent {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        sent
     }
 }

@@ -7,7 +7,7 @@
 //!
 //! # File format (`priostack.record/1`)
 //!
-//! An MCAP file (profile `priostack`, zstd chunks). Every channel has
+//! An MCAP file (profile `priostack`, zstd chunks). Every priostack channel has
 //! `message_encoding = "json"` and a schema with `encoding = "jsonschema"`
 //! (draft 2020-12), so Foxglove and the Python `mcap` reader open it as is.
 //! Log and publish times are the runtime's time in ns (negative times clamp to 0).
@@ -19,6 +19,7 @@
 //! | `/priostack/cycle` | `priostack.cycle` | one per cycle: `{cycle, time, q, command, status}` |
 //! | `/priostack/change` | `priostack.change` | one per change applied from outside the cycle, written before the first cycle computed with it: `{cycle, kind: "swap", path, text}` (a stack swapped in by `priostack ctl`), `{cycle, kind: "enable", task, on}` (a task switched off or on), `{cycle, kind: "stop"}` (a requested stop: `ctl stop`, a signal) |
 //! | `/priostack/monitor` | `priostack.monitor` | optional monitoring states ([`SCHEMA`](priostack_engine::monitor::SCHEMA)) |
+//! | `/tf`, `/priostack/tof/<input>`, ... | Foxglove's (`protobuf`) | the 3D view's channels, written through a [`ForeignTap`] (`docs/FOXGLOVE.md`); the replay skips them |
 //!
 //! Input samples are `{cycle, input, sequence, stamp, kind, ...}` with, by `kind`:
 //! `tactile` → `raw: [u16]`; `tof` → `distance_mm: [u16], status: [u8]`;
@@ -37,11 +38,11 @@ mod replay;
 mod write;
 
 pub use format::{OwnedData, OwnedSample};
-pub use hook::{MonitorTap, Recording, RecordingHook, RecordingReport};
+pub use hook::{ForeignTap, MonitorTap, Recording, RecordingHook, RecordingReport};
 pub use replay::{
     Cycles, Mismatch, RecordedCycle, Replay, ReplayCycle, ReplayError, ReplayReport, replay,
 };
-pub use write::{CycleRecord, RecordError, Recorder};
+pub use write::{CycleRecord, ForeignChannel, RecordError, Recorder};
 
 /// Format name, in the stack message's `record.format`.
 pub const FORMAT: &str = "priostack.record/1";

@@ -107,6 +107,21 @@ impl CycleRecord {
     }
 }
 
+/// A channel written for another writer ([`Recorder::add_foreign_channel`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ForeignChannel {
+    /// Topic.
+    pub topic: String,
+    /// Message encoding (`protobuf`, `json`).
+    pub message_encoding: String,
+    /// Schema name (`foxglove.FrameTransforms`).
+    pub schema_name: String,
+    /// Schema encoding (`protobuf`, `jsonschema`).
+    pub schema_encoding: String,
+    /// Schema data (a `FileDescriptorSet`, a JSON schema).
+    pub schema_data: Vec<u8>,
+}
+
 /// Writes one MCAP recording of a runtime's cycles.
 pub struct Recorder {
     path: PathBuf,
@@ -120,6 +135,8 @@ pub struct Recorder {
     sequences: BTreeMap<u16, u32>,
     cycles: u64,
     buf: Vec<u8>,
+    /// Channels written for others (the Foxglove view), by topic.
+    foreign: BTreeMap<String, u16>,
 }
 
 fn log_time(t: f64) -> u64 {
@@ -196,6 +213,7 @@ impl Recorder {
             sequences: BTreeMap::new(),
             cycles: 0,
             buf: Vec::with_capacity(4096),
+            foreign: BTreeMap::new(),
         };
         rec.buf = stack.to_string().into_bytes();
         rec.put(stack_c, log_time(rt.time()))?;
@@ -333,6 +351,62 @@ impl Recorder {
     /// Record one change from outside the cycle (see the crate docs).
     pub fn record_change(&mut self, time: f64, change: &Value) -> Result<(), RecordError> {
         self.put_json(self.change_channel, log_time(time), change)
+    }
+
+    /// Add a channel that another writer's messages go to (the Foxglove
+    /// view's channels, `docs/FOXGLOVE.md`), with its schema. A topic this
+    /// file already has is left as it is, and its messages from
+    /// [`record_foreign`](Self::record_foreign) are ignored: priostack's own
+    /// channels keep their one writer.
+    pub fn add_foreign_channel(&mut self, channel: &ForeignChannel) -> Result<(), RecordError> {
+        let own = [
+            crate::TOPIC_STACK,
+            crate::TOPIC_CYCLE,
+            crate::TOPIC_CHANGE,
+            crate::TOPIC_MONITOR,
+        ];
+        if own.contains(&channel.topic.as_str())
+            || channel.topic.starts_with(crate::TOPIC_INPUT_PREFIX)
+            || self.foreign.contains_key(&channel.topic)
+        {
+            return Ok(());
+        }
+        let schema = self
+            .writer
+            .add_schema(
+                &channel.schema_name,
+                &channel.schema_encoding,
+                &channel.schema_data,
+            )
+            .map_err(|e| self.mcap_err(e))?;
+        let id = self
+            .writer
+            .add_channel(
+                schema,
+                &channel.topic,
+                &channel.message_encoding,
+                &BTreeMap::new(),
+            )
+            .map_err(|e| self.mcap_err(e))?;
+        self.foreign.insert(channel.topic.clone(), id);
+        Ok(())
+    }
+
+    /// Write one message on a channel added with
+    /// [`add_foreign_channel`](Self::add_foreign_channel) (log time in ns);
+    /// a topic never added is ignored.
+    pub fn record_foreign(
+        &mut self,
+        topic: &str,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        let Some(&id) = self.foreign.get(topic) else {
+            return Ok(());
+        };
+        self.buf.clear();
+        self.buf.extend_from_slice(data);
+        self.put(id, log_time)
     }
 
     /// Write the summary and close the file.

@@ -47,6 +47,7 @@ use crate::compose::{Composer, LevelStats, Saturator};
 use crate::config::{InputKind, Stack};
 use crate::host::call::copy_frames;
 use crate::host::isolated::Spawner;
+use crate::perception::ZoneFate;
 use crate::robot::{Body, Kinematics, RobotModel};
 use inputs::{InputState, Perception};
 use priostack_abi::{PsContact, PsFrame, PsInput, PsObstacle};
@@ -250,6 +251,26 @@ impl Runtime {
             _ => (&[], &[]),
         }
     }
+    /// Every zone's point (base frame) and fate in the last ToF frame of
+    /// input `index` (empty for other kinds), for viewers.
+    pub fn tof_zones(&self, input: usize) -> (&[nalgebra::Point3<f64>], &[ZoneFate]) {
+        match self.inputs.get(input).map(|i| &i.perception) {
+            Some(Perception::Tof { extractor, .. }) => {
+                (extractor.zone_points(), extractor.zone_fates())
+            }
+            _ => (&[], &[]),
+        }
+    }
+
+    /// The ToF sensors of input `index`: (link, link ← sensor), calibration
+    /// order (none for other kinds).
+    pub fn tof_mounts(&self, input: usize) -> Vec<(usize, nalgebra::Isometry3<f64>)> {
+        match self.inputs.get(input).map(|i| &i.perception) {
+            Some(Perception::Tof { extractor, .. }) => extractor.sensor_mounts().collect(),
+            _ => Vec::new(),
+        }
+    }
+
     /// Acquisition stamp (s, runtime clock) of input `index`'s last accepted
     /// sample; `None` before the first.
     pub fn input_stamp(&self, input: usize) -> Option<f64> {

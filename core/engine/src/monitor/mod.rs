@@ -14,6 +14,7 @@ use crate::control::{AgeSummary, CycleView, Hook, SampleAges};
 pub use crate::cycle::Names;
 use crate::cycle::{CycleStats, Fault, Faults, Runtime, Status, TaskReport};
 use crate::io::{InputPort, PortStats};
+use crate::perception::ZoneFate;
 use priostack_abi::{PsContact, PsObstacle};
 use serde_json::{Value, json};
 use std::sync::Arc;
@@ -56,6 +57,18 @@ impl CycleTimes {
     }
 }
 
+/// One zone of a ToF input's last frame, for viewers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TofPoint {
+    /// Input index.
+    pub input: usize,
+    /// The zone's point, base frame (at its reported distance whatever its
+    /// fate).
+    pub point: [f64; 3],
+    /// What perception made of it.
+    pub fate: ZoneFate,
+}
+
 /// The controller's state at one cycle, in buffers sized at start-up.
 #[derive(Clone, Debug)]
 pub struct Snapshot {
@@ -89,6 +102,12 @@ pub struct Snapshot {
     pub contacts: Vec<(usize, PsContact)>,
     /// Obstacles (input index, obstacle), at most [`MAX_LISTED`] per input.
     pub obstacles: Vec<(usize, PsObstacle)>,
+    /// Every zone of every ToF input's last frame (not in the JSON: for
+    /// viewers, `docs/FOXGLOVE.md`).
+    pub tof_points: Vec<TofPoint>,
+    /// DBSCAN label (obstacle index, −1 = noise) of every kept ToF point,
+    /// in `tof_points` order of the points of fate `Obstacle` or `Noise`.
+    pub tof_labels: Vec<i32>,
     /// Measured joint positions.
     pub q: Vec<f64>,
     /// Commanded joint velocities.
@@ -102,6 +121,7 @@ impl Snapshot {
     pub fn for_runtime(rt: &Runtime) -> Snapshot {
         let inputs = rt.input_names().count();
         let n = rt.model().dof();
+        let zones: usize = (0..inputs).map(|i| rt.tof_zones(i).0.len()).sum();
         Snapshot {
             time: 0.0,
             cycle: 0,
@@ -117,6 +137,8 @@ impl Snapshot {
             ports: Vec::with_capacity(inputs),
             contacts: Vec::with_capacity(MAX_LISTED * inputs),
             obstacles: Vec::with_capacity(MAX_LISTED * inputs),
+            tof_points: Vec::with_capacity(zones),
+            tof_labels: Vec::with_capacity(zones),
             q: Vec::with_capacity(n),
             command: Vec::with_capacity(n),
             dropped: 0,
@@ -141,7 +163,20 @@ impl Snapshot {
         self.stale.clear();
         self.contacts.clear();
         self.obstacles.clear();
+        self.tof_points.clear();
+        self.tof_labels.clear();
         for i in 0..rt.input_names().count() {
+            let (points, fates) = rt.tof_zones(i);
+            let room = self.tof_points.capacity() - self.tof_points.len();
+            self.tof_points
+                .extend(points.iter().zip(fates).take(room).map(|(p, f)| TofPoint {
+                    input: i,
+                    point: [p.x, p.y, p.z],
+                    fate: *f,
+                }));
+            let room = self.tof_labels.capacity() - self.tof_labels.len();
+            self.tof_labels
+                .extend(rt.tof_clusters(i).1.iter().take(room).copied());
             self.stale.push(rt.input_stale(i));
             let room = self.contacts.capacity() - self.contacts.len();
             self.contacts.extend(
