@@ -7,7 +7,9 @@
 #   bash scripts/perf.sh                              (about 15 minutes on 2 cores)
 #   PERF_PARTS="transports run" bash scripts/perf.sh  (only those parts; the other
 #       sections are kept from the current docs/PERFORMANCE.md, marked as such)
-# Parts: engine cycle peers bench isolation transports run.
+# Parts: engine cycle peers bench isolation transports run. Sections measured by
+# scripts of their own (benches/ctl, benches/foxglove, the MuJoCo experiment)
+# are carried over from the current report as they are.
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$repo"

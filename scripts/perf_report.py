@@ -78,6 +78,17 @@ def previous_sections(text):
     return sections, rows
 
 
+def trimmed(lines):
+    """A section's lines without blank ones at either end (they would pile
+    up, one more each time a section is kept)."""
+    body = list(lines)
+    while body and not body[0].strip():
+        body.pop(0)
+    while body and not body[-1].strip():
+        body.pop()
+    return body
+
+
 def section_key(heading):
     # "Kinematics (`cargo bench ...`)" -> "Kinematics"
     return heading.split(" (", 1)[0].strip()
@@ -125,13 +136,7 @@ def main():
         again = any(x.startswith("*Kept from the previous report") for x in prev)
         if not again:
             w(f"*Kept from the previous report ({a.keep_date}): not re-measured in this run.*")
-        # Blank lines at the ends would pile up, one more per kept run.
-        body = list(prev)
-        while body and not body[0].strip():
-            body.pop(0)
-        while body and not body[-1].strip():
-            body.pop()
-        o.extend(body)
+        o.extend(trimmed(prev))
         w("")
         kept.append(key)
         for name in target_names:
@@ -423,12 +428,7 @@ def main():
         if heading == "Targets" or section_key(heading) in written:
             continue
         w(f"## {heading}\n")
-        body = list(body)
-        while body and not body[0].strip():
-            body.pop(0)
-        while body and not body[-1].strip():
-            body.pop()
-        o.extend(body)
+        o.extend(trimmed(body))
         w("")
 
     w("## Targets\n")

@@ -407,21 +407,16 @@ impl View {
     fn publish_obstacles(&mut self, t: u64, snap: &Snapshot) {
         let base = self.statics.model.link_names()[0].as_str();
         let mut entities = Vec::new();
-        let mut k_of_input: BTreeMap<usize, usize> = BTreeMap::new();
-        for (input, o) in &snap.obstacles {
-            let k = *k_of_input
-                .entry(*input)
-                .and_modify(|k| *k += 1)
-                .or_insert(0);
+        for (input, k, o) in numbered(&snap.obstacles) {
             // The cluster's points: the kept points of this input labelled k.
             let (mut lo, mut hi) = (
                 Vector3::repeat(f64::INFINITY),
                 Vector3::repeat(f64::NEG_INFINITY),
             );
             let kept = snap.tof_points.iter().filter(|p| {
-                p.input == *input && matches!(p.fate, ZoneFate::Obstacle | ZoneFate::Noise)
+                p.input == input && matches!(p.fate, ZoneFate::Obstacle | ZoneFate::Noise)
             });
-            let labels = self.labels_of(snap, *input);
+            let labels = self.labels_of(snap, input);
             for (p, l) in kept.zip(labels) {
                 if l == k as i32 {
                     lo = lo.inf(&v3(p.point));
@@ -435,7 +430,7 @@ impl View {
             let size = (hi - lo).map(|s| s.max(0.01));
             let mid = (hi + lo) / 2.0;
             let d = v3(o.distance).norm();
-            let name = self.statics.inputs.get(*input).map_or("?", String::as_str);
+            let name = self.statics.inputs.get(input).map_or("?", String::as_str);
             let mut e = entity(t, base, &format!("obstacle/{name}/{k}"));
             e.cubes.push(CubePrimitive {
                 pose: pose(&Isometry3::translation(mid.x, mid.y, mid.z)),
@@ -483,18 +478,8 @@ impl View {
     fn publish_contacts(&mut self, t: u64, snap: &Snapshot) {
         let base = self.statics.model.link_names()[0].as_str();
         let mut entities = Vec::new();
-        let mut k_of_input: BTreeMap<usize, usize> = BTreeMap::new();
-        for (input, c) in &snap.contacts {
-            let k = *k_of_input
-                .entry(*input)
-                .and_modify(|k| *k += 1)
-                .or_insert(0);
-            let per_newton = self
-                .statics
-                .counts_per_newton
-                .get(*input)
-                .copied()
-                .flatten();
+        for (input, k, c) in numbered(&snap.contacts) {
+            let per_newton = self.statics.counts_per_newton.get(input).copied().flatten();
             let newtons = per_newton.map_or(c.force / 100.0, |k| c.force / k);
             let n = v3(c.normal);
             if !(n.norm() > 0.0 && newtons.is_finite()) {
@@ -504,7 +489,7 @@ impl View {
             let len = (0.02 * newtons).clamp(0.01, 0.3);
             let head = Point3::from(c.point);
             let tail = head + n * len;
-            let name = self.statics.inputs.get(*input).map_or("?", String::as_str);
+            let name = self.statics.inputs.get(input).map_or("?", String::as_str);
             let mut e = entity(t, base, &format!("contact/{name}/{k}"));
             e.arrows.push(ArrowPrimitive {
                 pose: pose_along(&tail, &(-n), &Vector3::x()),
@@ -603,6 +588,17 @@ fn json_schema(name: &str) -> Value {
         "type": "object",
         "properties": properties,
         "required": required,
+    })
+}
+
+/// `(input, item)` pairs with each item's index among its input's: the `k`
+/// of the entity ids `obstacle/<input>/<k>` and `contact/<input>/<k>`.
+fn numbered<T>(items: &[(usize, T)]) -> impl Iterator<Item = (usize, usize, &T)> {
+    let mut next: BTreeMap<usize, usize> = BTreeMap::new();
+    items.iter().map(move |(input, item)| {
+        let k = next.entry(*input).or_insert(0);
+        *k += 1;
+        (*input, *k - 1, item)
     })
 }
 
