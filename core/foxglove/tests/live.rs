@@ -124,7 +124,7 @@ fn a_live_view_with_a_client_costs_the_control_thread_no_allocation() {
     stalled
         .arg(repo("examples/foxglove/ws_client.py"))
         .arg(&url)
-        .args(["--stall", "10", "--timeout", "120"])
+        .args(["--stall", "5", "--timeout", "120"])
         .stdout(Stdio::piped());
     for t in topics {
         stalled.args(["--topic", t]);

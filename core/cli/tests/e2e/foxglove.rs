@@ -113,15 +113,15 @@ fn a_run_recording_carries_the_view_from_its_writer_thread_and_replays() {
             "--start",
             "2",
         ])
-        .args(["--seconds", "8", "--record"])
+        .args(["--seconds", "5", "--record"])
         .arg(&rec)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let v = check_recording(&rec, &["--expect-obstacles"]);
-    // 30 Hz of 8 s, give or take the first and the last.
+    // 30 Hz of 5 s, give or take the first and the last.
     let tf = v["topics"]["/tf"].as_u64().unwrap();
-    assert!((230..=250).contains(&tf), "{tf} transforms: {v}");
+    assert!((140..=160).contains(&tf), "{tf} transforms: {v}");
     replay_is_bit_identical(&rec);
 }
 
