@@ -25,7 +25,7 @@ pub use record::{RecordOut, RecordSink};
 pub use server::{DEFAULT_ADDRESS, LiveServer, parse_address};
 pub use statics::{Statics, TofInput, ViewBox};
 pub use thread::ViewThread;
-pub use view::{Fate, PlantFrame, View};
+pub use view::{PlantFrame, View};
 
 /// What can go wrong starting a view.
 #[derive(Debug, thiserror::Error)]

@@ -21,44 +21,21 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// A ToF point's fate on the wire (`fate` field, `docs/FOXGLOVE.md`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Fate {
-    /// In an obstacle cluster.
-    Obstacle = 0,
-    /// Kept, DBSCAN noise.
-    Noise = 1,
-    /// Beyond `d̄` or the sensor's range.
-    Beyond = 2,
-    /// On the arm (self filter).
-    OnRobot = 3,
-    /// Invalid status.
-    Invalid = 4,
-    /// Not classified (a plant's raw returns).
-    Raw = 5,
+/// A ToF point's `fate` on the wire (`docs/FOXGLOVE.md`): perception's
+/// [`ZoneFate`] code, or 5 for a plant's raw return, which nothing classified.
+fn fate_code(fate: Option<ZoneFate>) -> u8 {
+    fate.map_or(5, |f| f as u8)
 }
 
-impl Fate {
-    fn of(z: ZoneFate) -> Fate {
-        match z {
-            ZoneFate::Obstacle => Fate::Obstacle,
-            ZoneFate::Noise => Fate::Noise,
-            ZoneFate::Beyond => Fate::Beyond,
-            ZoneFate::OnRobot => Fate::OnRobot,
-            ZoneFate::Invalid => Fate::Invalid,
-        }
-    }
-
-    fn rgba(self) -> [u8; 4] {
-        match self {
-            Fate::Obstacle => [40, 200, 60, 255],
-            Fate::Noise => [230, 210, 40, 255],
-            Fate::Beyond => [140, 140, 140, 160],
-            Fate::OnRobot => [60, 110, 230, 255],
-            Fate::Invalid => [220, 40, 40, 200],
-            Fate::Raw => [240, 240, 240, 255],
-        }
+/// The colour of a fate code, RGBA.
+fn fate_rgba(code: u8) -> [u8; 4] {
+    match code {
+        0 => [40, 200, 60, 255],
+        1 => [230, 210, 40, 255],
+        2 => [140, 140, 140, 160],
+        3 => [60, 110, 230, 255],
+        4 => [220, 40, 40, 200],
+        _ => [240, 240, 240, 255],
     }
 }
 
@@ -233,7 +210,7 @@ impl View {
             let msg = point_cloud(
                 t,
                 self.statics.model.link_names()[0].as_str(),
-                points.map(|p: &TofPoint| (Point3::from(p.point), Fate::of(p.fate))),
+                points.map(|p: &TofPoint| (Point3::from(p.point), fate_code(Some(p.fate)))),
             );
             cloud.log_with_meta(&msg, at(t));
         }
@@ -293,11 +270,10 @@ impl View {
                         };
                         let d = f64::from(*d) * 1e-3;
                         let p = pose * Point3::from(zone_point(*zones, *fov, i, j, d));
-                        let fate = if priostack_engine::perception::tof_status_is_valid(*s) {
-                            Fate::Raw
-                        } else {
-                            Fate::Invalid
-                        };
+                        let fate = fate_code(
+                            (!priostack_engine::perception::tof_status_is_valid(*s))
+                                .then_some(ZoneFate::Invalid),
+                        );
                         points.push((p, fate));
                         z += 1;
                     }
@@ -624,11 +600,7 @@ fn replace_all(t: u64, entities: Vec<foxglove::messages::SceneEntity>) -> SceneU
 
 /// The documented point layout: x, y, z float32; red, green, blue, alpha,
 /// fate uint8.
-fn point_cloud(
-    t: u64,
-    frame: &str,
-    points: impl Iterator<Item = (Point3<f64>, Fate)>,
-) -> PointCloud {
+fn point_cloud(t: u64, frame: &str, points: impl Iterator<Item = (Point3<f64>, u8)>) -> PointCloud {
     let mut data = Vec::new();
     for (p, fate) in points {
         if !p.coords.iter().all(|x| x.is_finite()) {
@@ -637,8 +609,8 @@ fn point_cloud(
         for x in [p.x, p.y, p.z] {
             data.extend_from_slice(&(x as f32).to_le_bytes());
         }
-        data.extend_from_slice(&fate.rgba());
-        data.push(fate as u8);
+        data.extend_from_slice(&fate_rgba(fate));
+        data.push(fate);
     }
     let field = |name: &str, offset: u32, ty: NumericType| PackedElementField {
         name: name.to_owned(),

@@ -96,7 +96,8 @@ struct Sensor {
 }
 
 /// What became of one zone of the last frame ([`ObstacleExtractor::zone_fates`]),
-/// for viewers: the order of the filters in the module docs.
+/// for viewers: the order of the filters in the module docs. The values are
+/// the `fate` codes of the Foxglove view's point clouds (`docs/FOXGLOVE.md`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[repr(u8)]
 pub enum ZoneFate {
